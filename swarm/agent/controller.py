@@ -1,0 +1,107 @@
+"""Path following for a differential drive: pure pursuit within the wheel limits, stuck detection.
+
+>>> c = PathFollower(wheel_base=0.4, max_wheel_speed=1.0)
+>>> c.set_path([(0.0, 0.0), (5.0, 0.0)])
+>>> left, right = c.command(0.0, 0.0, 0.0)
+>>> left == right == 1.0
+True
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class PathFollower:
+    """Pure pursuit along a polyline of waypoints (x, y) in metres.
+
+    ``lookahead`` is the pursuit distance; a heading error beyond ``turn_in_place`` radians turns
+    the robot on the spot first. Wheel speeds never exceed ``max_wheel_speed`` (m/s).
+    """
+
+    wheel_base: float
+    max_wheel_speed: float
+    lookahead: float = 1.0
+    turn_in_place: float = 1.0
+    _path: np.ndarray = None  # type: ignore[assignment]
+    _index: int = 0
+
+    def set_path(self, waypoints: list[tuple[float, float]]) -> None:
+        self._path = np.asarray(waypoints, dtype=float).reshape(-1, 2)
+        self._index = 0
+
+    def distance_to_path(self, x: float, y: float) -> float:
+        """Distance from (x, y) to the nearest remaining segment of the path."""
+        if self._path is None or len(self._path) == 0:
+            return math.inf
+        return float(_segment_distances(self._path[self._index:], x, y).min())
+
+    def command(self, x: float, y: float, yaw: float) -> tuple[float, float]:
+        """Wheel surface speeds (left, right) that steer toward the lookahead point."""
+        if self._path is None or len(self._path) == 0:
+            return 0.0, 0.0
+        self._advance(x, y)
+        tx, ty = self._target(x, y)
+        heading = math.atan2(ty - y, tx - x)
+        alpha = (heading - yaw + math.pi) % (2 * math.pi) - math.pi
+        v = self.max_wheel_speed
+        if abs(alpha) > self.turn_in_place:
+            turn = math.copysign(0.6 * v, alpha)
+            return -turn, turn
+        distance = max(math.hypot(tx - x, ty - y), 1e-6)
+        curvature = 2.0 * math.sin(alpha) / distance
+        left = v * (1.0 - 0.5 * curvature * self.wheel_base)
+        right = v * (1.0 + 0.5 * curvature * self.wheel_base)
+        scale = max(abs(left), abs(right)) / v
+        return left / scale, right / scale
+
+    def _advance(self, x: float, y: float) -> None:
+        """Move the index to the nearest segment ahead (never back)."""
+        rest = self._path[self._index:]
+        if len(rest) > 1:
+            self._index += int(np.argmin(_segment_distances(rest, x, y)))
+
+    def _target(self, x: float, y: float) -> tuple[float, float]:
+        """First point of the path ahead at least ``lookahead`` away, else the path's end."""
+        rest = self._path[self._index + 1:]
+        if len(rest) == 0:
+            return tuple(self._path[-1])
+        far = np.hypot(rest[:, 0] - x, rest[:, 1] - y) >= self.lookahead
+        return tuple(rest[int(np.argmax(far))] if far.any() else rest[-1])
+
+
+def _segment_distances(path: np.ndarray, x: float, y: float) -> np.ndarray:
+    """Distance from (x, y) to each segment path[i] -> path[i+1] (or to the one point)."""
+    if len(path) == 1:
+        return np.hypot(path[:, 0] - x, path[:, 1] - y)
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    t = np.clip(((x - a[:, 0]) * ab[:, 0] + (y - a[:, 1]) * ab[:, 1])
+                / np.maximum((ab**2).sum(axis=1), 1e-12), 0.0, 1.0)
+    px, py = a[:, 0] + t * ab[:, 0], a[:, 1] + t * ab[:, 1]
+    return np.hypot(px - x, py - y)
+
+
+@dataclass
+class StuckDetector:
+    """Commanded to move but not moving: the measured-to-commanded speed ratio stays under
+    ``ratio`` for ``patience`` seconds of sim time while driving forward."""
+
+    ratio: float = 0.03
+    patience: float = 1.5
+    _since: float | None = None
+
+    def update(self, time: float, commanded: float, measured: float) -> bool:
+        if commanded < 0.2 or measured > self.ratio * commanded:
+            self._since = None
+            return False
+        if self._since is None:
+            self._since = time
+        return time - self._since >= self.patience
+
+    def reset(self) -> None:
+        self._since = None

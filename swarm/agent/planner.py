@@ -1,0 +1,108 @@
+"""A* over the map's grid, on what the robot believes about passability.
+
+The cost of a cell is the time to cross it at the passability the belief expects there; cells
+believed impassable are walls. Before any learning the belief is optimistic (every cell Kp = 1).
+
+>>> import numpy as np
+>>> cost = np.ones((5, 5)); cost[1:4, 2] = np.inf          # a wall with gaps at both ends
+>>> path = plan(cost, (2, 0), (2, 4))
+>>> path[0], path[-1], all(np.isfinite(cost[r, c]) for r, c in path)
+((2, 0), (2, 4), True)
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+
+SQRT2 = math.sqrt(2.0)
+_NEIGHBOURS = ((-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
+               (-1, -1, SQRT2), (-1, 1, SQRT2), (1, -1, SQRT2), (1, 1, SQRT2))
+
+
+class NoPath(Exception):
+    """The goal cannot be reached through cells believed passable."""
+
+
+def cell_costs(
+    proba: np.ndarray, kp_of_class: np.ndarray, blocked_above: float = 0.5,
+    risk_penalty: float = 20.0,
+) -> np.ndarray:
+    """Crossing time of each cell, in units of a Kp = 1 cell; ``inf`` where believed impassable.
+
+    ``proba`` is (..., n_classes) with classes of passability ``kp_of_class``. The expected time
+    over passable classes is sum p_k / Kp_k; the chance of being blocked adds ``risk_penalty``
+    times its probability, and a cell more likely blocked than ``blocked_above`` is a wall.
+    """
+    kp = np.asarray(kp_of_class, dtype=float)
+    passable = kp > 0
+    p_blocked = proba[..., ~passable].sum(axis=-1)
+    slowness = (proba[..., passable] / kp[passable]).sum(axis=-1)
+    p_pass = np.maximum(1.0 - p_blocked, 1e-9)
+    cost = slowness / p_pass + risk_penalty * p_blocked
+    return np.where(p_blocked > blocked_above, np.inf, np.maximum(cost, 1.0))
+
+
+def plan(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> list[tuple[int, int]]:
+    """Cheapest 8-connected path of cells from ``start`` to ``goal`` (both included).
+
+    A step costs its length (1 or sqrt 2 cells) times the mean cost of the two cells; a diagonal
+    step may not cut the corner of a wall. The start cell is always allowed (the robot is there);
+    an impassable goal raises :class:`NoPath`, as does a goal walled off.
+    """
+    rows, cols = cost.shape
+    sr, sc = start
+    gr, gc = goal
+    if not (0 <= gr < rows and 0 <= gc < cols) or not np.isfinite(cost[gr, gc]):
+        raise NoPath(f"goal cell {goal} is believed impassable")
+    free = np.isfinite(cost)
+    c = np.where(free, cost, 0.0)
+    if not free[sr, sc]:
+        free[sr, sc] = True
+        c[sr, sc] = c.max()
+    floor = float(c[free].min())
+    costs = c.tolist()
+    walls = (~free).tolist()
+    best = {start: 0.0}
+    parent: dict[tuple[int, int], tuple[int, int]] = {}
+    frontier = [(0.0, 0.0, start)]
+    while frontier:
+        _, g, here = heapq.heappop(frontier)
+        if here == goal:
+            return _walk_back(parent, goal)
+        if g > best[here]:
+            continue
+        r, q = here
+        for dr, dq, length in _NEIGHBOURS:
+            nr, nq = r + dr, q + dq
+            if not (0 <= nr < rows and 0 <= nq < cols) or walls[nr][nq]:
+                continue
+            if dr and dq and (walls[r][nq] or walls[nr][q]):
+                continue
+            ng = g + length * 0.5 * (costs[r][q] + costs[nr][nq])
+            there = (nr, nq)
+            if ng < best.get(there, math.inf):
+                best[there] = ng
+                parent[there] = here
+                dx, dy = abs(nr - gr), abs(nq - gc)
+                h = floor * (max(dx, dy) + (SQRT2 - 1.0) * min(dx, dy))
+                heapq.heappush(frontier, (ng + h, ng, there))
+    raise NoPath(f"no path from {start} to {goal} through cells believed passable")
+
+
+def path_cost(cost: np.ndarray, path: list[tuple[int, int]]) -> float:
+    """The cost :func:`plan` assigns to ``path`` on ``cost`` (inf if it crosses a wall)."""
+    total = 0.0
+    for (r, q), (nr, nq) in zip(path, path[1:], strict=False):
+        length = SQRT2 if (r != nr and q != nq) else 1.0
+        total += length * 0.5 * (cost[r, q] + cost[nr, nq])
+    return total
+
+
+def _walk_back(parent: dict, goal: tuple[int, int]) -> list[tuple[int, int]]:
+    path = [goal]
+    while path[-1] in parent:
+        path.append(parent[path[-1]])
+    return path[::-1]

@@ -1,0 +1,192 @@
+"""Run configuration: frozen dataclasses read from TOML and overridden from the command line.
+
+A config file has one table per section, named as the dataclasses' ``section``:
+
+    [agent]
+    map = "islands"
+    time_limit = 900.0
+
+    [forest]
+    n_trees = 30
+
+>>> cfg = AgentConfig.from_dict({"map": "bands", "seed": 3})
+>>> cfg.seed, cfg.mode
+(3, 'exchange')
+>>> AgentConfig.from_dict({"mode": "psychic"})
+Traceback (most recent call last):
+...
+swarm.config.ConfigError: agent.mode: 'psychic' is not one of blind, solo, exchange, oracle
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+MODES = ("blind", "solo", "exchange", "oracle")
+
+
+class ConfigError(ValueError):
+    """A bad config value or file: the message is one readable line."""
+
+
+class _Section:
+    """Shared loading and checking of a config section."""
+
+    section: ClassVar[str]
+    choices: ClassVar[dict[str, tuple]] = {}
+    positive: ClassVar[tuple[str, ...]] = ()
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> Any:
+        known = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise ConfigError(f"{cls.section}: unknown key {unknown[0]!r} "
+                              f"(known: {', '.join(known)})")
+        typed = {name: _coerce(cls.section, name, known[name], value)
+                 for name, value in values.items()}
+        cfg = cls(**typed)
+        cfg.check()
+        return cfg
+
+    def replace(self, **changes: Any) -> Any:
+        """A copy with ``changes`` applied and checked (``None`` values are ignored)."""
+        merged = {**self.to_dict(), **{k: v for k, v in changes.items() if v is not None}}
+        return type(self).from_dict(merged)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def check(self) -> None:
+        for name, allowed in self.choices.items():
+            value = getattr(self, name)
+            if value not in allowed:
+                raise ConfigError(f"{self.section}.{name}: {value!r} is not one of "
+                                  f"{', '.join(map(str, allowed))}")
+        for name in self.positive:
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"{self.section}.{name}: must be a positive number, "
+                                  f"got {value!r}")
+
+
+def _coerce(section: str, name: str, spec: dataclasses.Field, value: Any) -> Any:
+    kind = spec.type if isinstance(spec.type, str) else spec.type.__name__
+    try:
+        if kind == "float" and isinstance(value, int | float | str) and not isinstance(value, bool):
+            return float(value)
+        if kind == "int" and not isinstance(value, bool | float):
+            return int(value)
+        if kind == "str" and isinstance(value, str):
+            return value
+        if kind == "bool" and isinstance(value, bool):
+            return value
+        if kind.startswith("dict") and isinstance(value, dict):
+            return dict(value)
+    except (TypeError, ValueError):
+        pass
+    raise ConfigError(f"{section}.{name}: expected {kind}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class AgentConfig(_Section):
+    """One robot's run: which map and robot, how it learns and shares, and its limits."""
+
+    section: ClassVar[str] = "agent"
+    choices: ClassVar[dict[str, tuple]] = {"mode": MODES}
+    positive: ClassVar[tuple[str, ...]] = (
+        "time_limit", "share_period", "lag_bound", "replan_period", "checkpoint_period",
+        "telemetry_period", "goal_radius", "cruise_speed", "share_trees",
+    )
+
+    map: str = "bands"
+    robot: int = 0
+    mode: str = "exchange"
+    seed: int = 0
+    time_limit: float = 900.0          # sim seconds before the run ends unfinished
+    cruise_speed: float = 1.0          # commanded wheel speed, m/s (clipped to the robot's limit)
+    goal_radius: float = 0.8           # a goal counts as reached within this distance, m
+    replan_period: float = 2.0         # sim seconds between belief refreshes and replans
+    share_period: float = 2.0          # sim seconds between tree bundles sent (exchange mode)
+    share_trees: int = 3               # how many of the fittest trees go in a bundle
+    lag_bound: float = 1.0             # never run more sim seconds ahead of the slowest live peer
+    checkpoint_period: float = 5.0     # sim seconds between forest checkpoints
+    telemetry_period: float = 0.25     # sim seconds between rerun logs
+    forest: dict[str, Any] = field(default_factory=dict)   # EvolutionaryForest hyperparameters
+
+    def check(self) -> None:
+        super().check()
+        if not 0 <= self.robot < 8:
+            raise ConfigError(f"agent.robot: must be 0..7, got {self.robot}")
+
+
+@dataclass(frozen=True)
+class LaunchConfig(_Section):
+    """A swarm of agents started together on this machine."""
+
+    section: ClassVar[str] = "launch"
+    positive: ClassVar[tuple[str, ...]] = ("robots",)
+
+    robots: int = 3
+    swarm_id: str = "local"
+    out: str = "runs/latest"
+    rerun: str = ""                    # path of the .rrd recording to save ("" = none)
+
+    def check(self) -> None:
+        super().check()
+        if not 1 <= self.robots <= 8:
+            raise ConfigError(f"launch.robots: must be 1..8, got {self.robots}")
+
+
+SECTIONS = (AgentConfig, LaunchConfig)
+
+
+def load(path: str | Path | None) -> dict[str, Any]:
+    """The sections of a TOML config file as checked dataclasses (defaults where absent)."""
+    raw: dict[str, Any] = {}
+    if path is not None:
+        try:
+            raw = tomllib.loads(Path(path).read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"config file {path} does not exist") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"config file {path}: {exc}") from None
+    names = {cls.section for cls in SECTIONS} | {"forest"}
+    unknown = sorted(set(raw) - names)
+    if unknown:
+        raise ConfigError(f"config file {path}: unknown section [{unknown[0]}] "
+                          f"(known: {', '.join(sorted(names))})")
+    agent = dict(raw.get("agent", {}))
+    if "forest" in raw:
+        agent["forest"] = {**agent.get("forest", {}), **raw["forest"]}
+    return {"agent": AgentConfig.from_dict(agent),
+            "launch": LaunchConfig.from_dict(raw.get("launch", {}))}
+
+
+def to_toml(sections: dict[str, Any]) -> str:
+    """Print sections back as TOML that :func:`load` reads."""
+    lines: list[str] = []
+    for name, cfg in sections.items():
+        values = cfg.to_dict()
+        nested = {k: v for k, v in values.items() if isinstance(v, dict)}
+        lines.append(f"[{name}]")
+        lines += [f"{k} = {_toml_value(v)}" for k, v in values.items() if k not in nested]
+        lines.append("")
+        for key, table in nested.items():
+            lines.append(f"[{key}]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+            lines.append("")
+    return "\n".join(lines)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return repr(value)

@@ -1,0 +1,48 @@
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from swarm.agent.controller import PathFollower, StuckDetector
+
+
+def drive(follower, x, y, yaw, seconds, dt=0.05):
+    """Integrate unicycle kinematics from the follower's wheel commands (an ideal robot)."""
+    for _ in range(int(seconds / dt)):
+        left, right = follower.command(x, y, yaw)
+        assert max(abs(left), abs(right)) <= follower.max_wheel_speed + 1e-9
+        v, w = (left + right) / 2, (right - left) / follower.wheel_base
+        x, y, yaw = x + v * math.cos(yaw) * dt, y + v * math.sin(yaw) * dt, yaw + w * dt
+    return x, y, yaw
+
+
+def test_follows_an_l_shaped_path_to_its_end():
+    f = PathFollower(wheel_base=0.4, max_wheel_speed=1.0)
+    f.set_path([(0, 0), (5, 0), (5, 5)])
+    x, y, _ = drive(f, 0.0, 0.0, 0.0, seconds=15)
+    assert math.hypot(x - 5, y - 5) < 0.5
+
+
+def test_turns_in_place_when_facing_away():
+    f = PathFollower(wheel_base=0.4, max_wheel_speed=1.0)
+    f.set_path([(0, 0), (-5, 0)])
+    left, right = f.command(0.0, 0.0, 0.0)
+    assert left == -right != 0
+
+
+def test_distance_to_path():
+    f = PathFollower(wheel_base=0.4, max_wheel_speed=1.0)
+    f.set_path([(0, 0), (10, 0)])
+    assert f.distance_to_path(3.0, 2.0) == pytest.approx(2.0)
+    assert PathFollower(0.4, 1.0).distance_to_path(0, 0) == math.inf
+
+
+def test_stuck_detector_needs_patience_and_commanded_motion():
+    s = StuckDetector(ratio=0.05, patience=1.0)
+    assert not any(s.update(t * 0.1, 1.0, 0.0) for t in range(10))
+    assert s.update(1.0, 1.0, 0.0)
+    s.reset()
+    assert not s.update(2.0, 1.0, 0.0)
+    assert not s.update(3.5, 1.0, 0.5)      # moving again
+    assert not s.update(5.0, 0.0, 0.0)      # not commanded: not stuck

@@ -1,0 +1,54 @@
+from __future__ import annotations
+
+import pytest
+
+from swarm import config
+
+
+def test_defaults_round_trip_through_toml(tmp_path):
+    sections = config.load(None)
+    path = tmp_path / "swarm.toml"
+    path.write_text(config.to_toml(sections))
+    assert config.load(path) == sections
+
+
+def test_file_values_and_forest_table(tmp_path):
+    path = tmp_path / "swarm.toml"
+    path.write_text('[agent]\nmap = "islands"\ntime_limit = 60\n[forest]\nn_trees = 12\n'
+                    '[launch]\nrobots = 2\n')
+    sections = config.load(path)
+    assert sections["agent"].map == "islands"
+    assert sections["agent"].time_limit == 60.0
+    assert sections["agent"].forest == {"n_trees": 12}
+    assert sections["launch"].robots == 2
+
+
+@pytest.mark.parametrize("text, message", [
+    ('[agent]\nmode = "x"\n', "agent.mode"),
+    ('[agent]\ntime_limit = -1\n', "agent.time_limit: must be a positive number"),
+    ('[agent]\ntime_limit = "soon"\n', "agent.time_limit: expected float"),
+    ('[agent]\nrobot = 9\n', "agent.robot"),
+    ('[agent]\nspeed = 1\n', "unknown key 'speed'"),
+    ('[launch]\nrobots = 0\n', "launch.robots"),
+    ('[nonsense]\n', "unknown section [nonsense]"),
+    ('[agent\n', "config file"),
+])
+def test_bad_values_are_one_line(tmp_path, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(config.ConfigError) as info:
+        config.load(path)
+    assert message in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_replace_checks_and_ignores_none():
+    cfg = config.AgentConfig()
+    assert cfg.replace(seed=4, map=None).seed == 4
+    with pytest.raises(config.ConfigError):
+        cfg.replace(lag_bound=0)
+
+
+def test_missing_file():
+    with pytest.raises(config.ConfigError, match="does not exist"):
+        config.load("/nonexistent/swarm.toml")
