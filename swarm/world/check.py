@@ -1,0 +1,135 @@
+"""Conformance checks for maps and worlds (run by the tests over every map), and overlap measures.
+
+``check_map(m)`` and ``check_world(w)`` raise AssertionError with a reason when something a user of
+the map or world relies on does not hold.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm.world.maps import N_ROBOTS, Map, flood_fill, from_types
+from swarm.world.terrain import KP_CLASSES, LOOK_NOISE, TYPE_INDEX, TYPE_KP, look
+
+# ---------------------------------------------------------------- small test maps
+
+PASSABLE = ["meadow", "gravel", "sand", "scrub", "mud", "marsh"]
+
+
+def patch_map(name: str, rows: int = 40, cols: int = 40):
+    """A walled map of one terrain type, a start near the -y edge facing +y."""
+    types = np.full((rows, cols), TYPE_INDEX[name])
+    y0 = -rows * 0.25 + 2.0
+    return from_types(f"patch-{name}", types, starts=[(0.0, y0, np.pi / 2)], goals=[[(0.0, 0.0)]])
+
+
+def stripes_map():
+    """Stripes, 5 cells deep, of every passable type in turn, across the whole map."""
+    types = np.zeros((80, 40), dtype=int)
+    rows = np.arange(80)
+    types[:] = np.array([TYPE_INDEX[PASSABLE[i]] for i in [0, 4, 2, 1, 5, 3]])[(rows // 5) % 6][
+        :, None
+    ]
+    return from_types(
+        "stripes",
+        types,
+        starts=[(0.0, -18.0, np.pi / 2), (-4.0, -18.0, np.pi / 2 + 0.25)],
+        goals=[[(0.0, 15.0)], [(0.0, 15.0)]],
+    )
+
+
+def check_map(m: Map) -> None:
+    """Shapes, dtypes, value ranges, and reachability of every goal from its robot's start."""
+    rows, cols = m.shape
+    assert m.types.shape == m.kp.shape == m.height.shape == (rows, cols)
+    assert m.appearance.shape == (rows, cols, len(m.feature_names))
+    assert m.appearance.dtype == np.float32
+    assert np.issubdtype(m.types.dtype, np.integer)
+    assert set(np.unique(m.kp)).issubset(KP_CLASSES), "kp values outside KP_CLASSES"
+    assert np.array_equal(m.kp, TYPE_KP[m.types]), "kp disagrees with the terrain types"
+    assert np.all(np.isfinite(m.height)) and np.all(np.isfinite(m.appearance))
+    assert np.all(m.kp[[0, -1], :] == 0) and np.all(m.kp[:, [0, -1]] == 0), "map is not walled"
+    assert len(m.starts) == N_ROBOTS and len(m.goals) == N_ROBOTS
+    start_cells = m.cell_of(np.array([s[:2] for s in m.starts]))
+    assert np.all(m.traversable[start_cells[:, 0], start_cells[:, 1]]), "a start is not clear"
+    for i, (start, goals) in enumerate(zip(start_cells, m.goals, strict=True)):
+        assert len(goals) >= 1
+        reach = flood_fill(m.traversable, start[None])
+        gc = m.cell_of(np.array(goals))
+        assert np.all(m.in_bounds(gc))
+        assert np.all(reach[gc[:, 0], gc[:, 1]]), f"robot {i}: a goal is unreachable"
+    # the cell geometry is self-consistent
+    r, c = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+    assert np.array_equal(m.cell_of(m.cell_center(r, c)), np.stack([r, c], axis=-1))
+
+
+def check_world(world, seconds: float = 2.0) -> None:
+    """Reset gives the start; driving forward moves forward on finite state; time advances."""
+    obs = world.reset()
+    x, y, yaw = world.start
+    assert abs(obs.x - x) < 0.05 and abs(obs.y - y) < 0.05, "reset did not place the robot"
+    assert obs.time == 0.0
+    for _ in range(int(round(seconds / world.control_period))):
+        obs = world.step((0.5, 0.5))
+    assert abs(obs.time - seconds) < 1e-6
+    assert all(np.isfinite([obs.x, obs.y, obs.yaw, obs.speed]))
+    moved = (obs.x - x) * np.cos(yaw) + (obs.y - y) * np.sin(yaw)
+    assert moved > 0.2 * seconds * 0.5, f"robot moved only {moved:.2f} m forward"
+    f = world.features(np.array([obs.cell]))
+    assert f.shape == (1, len(world.map.feature_names))
+
+
+# ---------------------------------------------------------------- overlap of appearances
+
+
+def overlap_sample(
+    maps: list[Map], n_per_class: int, seed: int, noise: float = LOOK_NOISE
+) -> tuple[np.ndarray, np.ndarray]:
+    """A class-balanced sample of noisy cell looks (X, y) drawn from the cells of ``maps``."""
+    rng = np.random.default_rng(seed)
+    app = np.concatenate([m.appearance.reshape(-1, m.appearance.shape[-1]) for m in maps])
+    kp = np.concatenate([m.kp.ravel() for m in maps])
+    # border walls are not terrain anyone looks at twice; keep them but they are all rock
+    idx = np.concatenate(
+        [rng.choice(np.flatnonzero(kp == k), n_per_class, replace=True) for k in KP_CLASSES]
+    )
+    rng.shuffle(idx)
+    return look(app[idx], rng, noise), kp[idx]
+
+
+def single_feature_accuracy(
+    X: np.ndarray, y: np.ndarray, X_test: np.ndarray, y_test: np.ndarray, bins: int = 64
+) -> np.ndarray:
+    """Test accuracy, per feature, of the best rule that looks at that feature alone.
+
+    The rule cuts the feature at ``bins`` training quantiles and predicts each interval's majority
+    class: every threshold rule on one feature with up to ``bins`` intervals does no better.
+    """
+    classes = np.unique(y)
+    out = np.empty(X.shape[1])
+    for f in range(X.shape[1]):
+        edges = np.unique(np.quantile(X[:, f], np.linspace(0, 1, bins + 1)[1:-1]))
+        b, bt = np.searchsorted(edges, X[:, f]), np.searchsorted(edges, X_test[:, f])
+        counts = np.zeros((len(edges) + 1, len(classes)))
+        np.add.at(counts, (b, np.searchsorted(classes, y)), 1)
+        out[f] = np.mean(classes[counts.argmax(1)][bt] == y_test)
+    return out
+
+
+def stump_accuracy(X: np.ndarray, y: np.ndarray, X_test: np.ndarray, y_test: np.ndarray) -> float:
+    """Test accuracy of the best single threshold on a single feature (two leaves)."""
+    classes = np.unique(y)
+    best, best_rule = -1.0, None
+    for f in range(X.shape[1]):
+        for t in np.quantile(X[:, f], np.linspace(0.02, 0.98, 49)):
+            left = y[X[:, f] <= t]
+            right = y[X[:, f] > t]
+            if len(left) == 0 or len(right) == 0:
+                continue
+            cl = classes[np.argmax([np.sum(left == c) for c in classes])]
+            cr = classes[np.argmax([np.sum(right == c) for c in classes])]
+            acc = (np.sum(left == cl) + np.sum(right == cr)) / len(y)
+            if acc > best:
+                best, best_rule = acc, (f, t, cl, cr)
+    f, t, cl, cr = best_rule
+    return float(np.mean(np.where(X_test[:, f] <= t, cl, cr) == y_test))

@@ -1,0 +1,260 @@
+"""The physical world: a map's heightfield in MuJoCo and one differential-drive robot on it.
+
+Passability is physics, and hidden: once per control period the cell under the robot sets the wheel
+hinges' damping to ``kv * (1/Kp - 1)``, so that against the velocity actuators (gain ``kv``) the
+steady wheel speed is Kp times the commanded one. Kp = 0 ground is raised relief the robot cannot
+climb. The robot reads only its pose, its speed, its wheel speeds and what cells look like.
+
+>>> from swarm.world.maps import load_map
+>>> w = World(load_map("bands"), start=0, seed=1)
+>>> obs = w.reset()
+>>> for _ in range(20):
+...     obs = w.step((0.5, 0.5))
+>>> round(obs.time, 2), obs.speed > 0.4
+(1.0, True)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from swarm.world.maps import Map
+from swarm.world.terrain import TYPE_RELIEF, look
+
+WHEEL_RADIUS = 0.08
+"""Wheel radius (m)."""
+WHEEL_BASE = 0.30
+"""Distance (m) between the two wheels' contact points."""
+MAX_WHEEL_SPEED = 1.0
+"""Largest wheel surface speed (m/s) a command may ask; larger commands are clipped to it."""
+TIMESTEP = 0.002
+"""Physics step (s)."""
+CONTROL_PERIOD = 0.05
+"""Sim time (s) advanced by one ``World.step``."""
+KV = 0.4
+"""Velocity actuator gain (N m s / rad)."""
+MIN_DAMPING_KP = 0.1
+"""Kp used for the wheels' damping while the robot's centre is over Kp = 0 ground (only possible
+while pressed against a wall): the wall, not the damping, stops it."""
+HFIELD_PER_CELL = 2
+"""Heightfield samples per map cell along each axis (0.25 m apart: wider than a wheel)."""
+RELIEF_SEED = 7
+_INSTABILITY = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+)
+
+
+class SimulationDiverged(RuntimeError):
+    """The physics produced non-finite or absurd state; the world must be reset."""
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the robot knows after a step. ``speed`` is the signed forward body speed (m/s)."""
+
+    time: float
+    x: float
+    y: float
+    yaw: float
+    speed: float
+    wheel_speeds: tuple[float, float]
+    command: tuple[float, float]
+    cell: tuple[int, int]
+
+
+def heightfield(m: Map) -> np.ndarray:
+    """Heights (m) of the heightfield samples: cell heights plus each type's small bumps."""
+    k = HFIELD_PER_CELL
+    base = np.kron(m.height, np.ones((k, k)))
+    relief = np.kron(TYPE_RELIEF[m.types], np.ones((k, k)))
+    rng = np.random.default_rng(RELIEF_SEED + m.seed)
+    return base + relief * rng.uniform(0.0, 1.0, base.shape)
+
+
+def _mjcf(m: Map, top: float) -> str:
+    rows, cols = m.shape
+    k = HFIELD_PER_CELL
+    x0, x1, y0, y1 = m.extent
+    # samples sit at the centres of sub-cells, so the field spans the map less half a sub-cell
+    half = m.cell_size / (2 * k)
+    rx, ry = (x1 - x0) / 2 - half, (y1 - y0) / 2 - half
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    r, b = WHEEL_RADIUS, WHEEL_BASE / 2
+    return f"""
+<mujoco model="swarm-{m.name}">
+  <option timestep="{TIMESTEP}" integrator="implicitfast"/>
+  <asset>
+    <hfield name="terrain" nrow="{rows * k}" ncol="{cols * k}" size="{rx} {ry} {top} 0.2"/>
+  </asset>
+  <worldbody>
+    <geom name="terrain" type="hfield" hfield="terrain" pos="{cx} {cy} 0"
+          friction="1 0.005 0.0001"/>
+    <body name="robot" pos="0 0 {r + 0.01}">
+      <freejoint name="robot"/>
+      <geom name="chassis" type="box" size="0.14 0.10 0.035" pos="-0.03 0 0.03" mass="3"/>
+      <geom name="caster" type="sphere" size="0.03" pos="-0.13 0 {0.03 - r}" mass="0.1"
+            condim="1" priority="1"/>
+      <body name="wheel_left" pos="0 {b} 0">
+        <joint name="wheel_left" type="hinge" axis="0 1 0" damping="0" armature="0.001"/>
+        <geom type="cylinder" size="{r} 0.015" quat="0.7071068 0.7071068 0 0" mass="0.3"/>
+      </body>
+      <body name="wheel_right" pos="0 {-b} 0">
+        <joint name="wheel_right" type="hinge" axis="0 1 0" damping="0" armature="0.001"/>
+        <geom type="cylinder" size="{r} 0.015" quat="0.7071068 0.7071068 0 0" mass="0.3"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    <velocity name="left" joint="wheel_left" kv="{KV}"
+              ctrlrange="{-MAX_WHEEL_SPEED / r} {MAX_WHEEL_SPEED / r}"/>
+    <velocity name="right" joint="wheel_right" kv="{KV}"
+              ctrlrange="{-MAX_WHEEL_SPEED / r} {MAX_WHEEL_SPEED / r}"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def build_model(m: Map) -> mujoco.MjModel:
+    """MuJoCo model of map ``m`` with one robot (its pose is set by ``World.reset``)."""
+    h = heightfield(m)
+    top = float(h.max()) if h.max() > 0 else 1.0
+    model = mujoco.MjModel.from_xml_string(_mjcf(m, top))
+    model.hfield_data[:] = (h / top).ravel().astype(np.float32)
+    return model
+
+
+class World:
+    """One robot on one map. ``start`` is an index into ``map.starts`` or an (x, y, yaw)."""
+
+    control_period = CONTROL_PERIOD
+    wheel_radius = WHEEL_RADIUS
+    wheel_base = WHEEL_BASE
+    max_wheel_speed = MAX_WHEEL_SPEED
+
+    def __init__(self, map: Map, start: int | tuple[float, float, float] = 0, seed: int = 0):
+        self.map = map
+        if isinstance(start, int | np.integer):
+            start = map.starts[int(start)]
+        self.start = tuple(float(v) for v in start)
+        self.seed = seed
+        self.model = build_model(map)
+        self.data = mujoco.MjData(self.model)
+        self._nstep = int(round(CONTROL_PERIOD / TIMESTEP))
+        self._hfield = heightfield(map)
+        self._jnt_left = self.model.joint("wheel_left").id
+        self._dof = np.array(
+            [self.model.jnt_dofadr[self.model.joint(n).id] for n in ("wheel_left", "wheel_right")]
+        )
+        self._qpos_wheel = np.array(
+            [self.model.jnt_qposadr[self.model.joint(n).id] for n in ("wheel_left", "wheel_right")]
+        )
+        self._body = self.model.body("robot").id
+        self.reset(seed)
+
+    # ------------------------------------------------------------------ state
+
+    def reset(self, seed: int | None = None) -> Observation:
+        """Put the robot at its start, at rest; reseed the sensor noise when ``seed`` is given."""
+        if seed is not None:
+            self.seed = seed
+        self.rng = np.random.default_rng(self.seed)
+        mujoco.mj_resetData(self.model, self.data)
+        x, y, yaw = self.start
+        cell = self.map.cell_of(np.array([x, y]))
+        if not self.map.in_bounds(cell) or self.map.kp[cell[0], cell[1]] <= 0:
+            raise ValueError(f"start ({x:.2f}, {y:.2f}) is not on passable ground")
+        ground = self._ground_height(x, y)
+        self.data.qpos[0:3] = (x, y, ground + WHEEL_RADIUS + 0.002)
+        self.data.qpos[3:7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
+        self._command = (0.0, 0.0)
+        self._set_damping(tuple(int(v) for v in cell))
+        mujoco.mj_forward(self.model, self.data)
+        # settle onto the ground before the first command
+        mujoco.mj_step(self.model, self.data, nstep=50)
+        self.data.time = 0.0
+        return self.observe()
+
+    def _ground_height(self, x: float, y: float) -> float:
+        """Highest heightfield sample within a robot's reach of (x, y)."""
+        k = HFIELD_PER_CELL
+        sub = self.map.cell_size / k
+        x0, _, y0, _ = self.map.extent
+        c, r = int((x - x0) / sub), int((y - y0) / sub)
+        return float(self._hfield[max(r - 2, 0) : r + 3, max(c - 2, 0) : c + 3].max())
+
+    def _set_damping(self, cell: tuple[int, int]) -> None:
+        kp = self.map.kp[cell] if self.map.in_bounds(np.array(cell)) else 0.0
+        kp = max(float(kp), MIN_DAMPING_KP)
+        self.model.dof_damping[self._dof] = KV * (1.0 / kp - 1.0)
+
+    def observe(self) -> Observation:
+        """The robot's current observation (no physics step)."""
+        d = self.data
+        x, y = float(d.qpos[0]), float(d.qpos[1])
+        w, qx, qy, qz = d.qpos[3:7]
+        yaw = float(np.arctan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz)))
+        speed = float(d.qvel[0] * np.cos(yaw) + d.qvel[1] * np.sin(yaw))
+        wl, wr = (d.qvel[self._dof] * WHEEL_RADIUS).tolist()
+        cell = self.map.cell_of(np.array([x, y]))
+        return Observation(
+            time=float(d.time),
+            x=x,
+            y=y,
+            yaw=yaw,
+            speed=speed,
+            wheel_speeds=(float(wl), float(wr)),
+            command=self._command,
+            cell=(int(cell[0]), int(cell[1])),
+        )
+
+    # ------------------------------------------------------------------ stepping
+
+    def step(self, command: tuple[float, float]) -> Observation:
+        """Apply wheel surface speeds (left, right) in m/s for one control period.
+
+        Commands beyond ``MAX_WHEEL_SPEED`` are clipped; NaN or infinite ones raise ValueError.
+        """
+        cmd = np.asarray(command, dtype=float).reshape(-1)
+        if cmd.shape != (2,):
+            raise ValueError(f"command must be (left, right) wheel speeds, got {command!r}")
+        if not np.all(np.isfinite(cmd)):
+            raise ValueError(f"command must be finite, got {command!r}")
+        cmd = np.clip(cmd, -MAX_WHEEL_SPEED, MAX_WHEEL_SPEED)
+        self._command = (float(cmd[0]), float(cmd[1]))
+        d = self.data
+        cell = self.map.cell_of(d.qpos[0:2])
+        self._set_damping((int(cell[0]), int(cell[1])))
+        d.ctrl[:] = cmd / WHEEL_RADIUS
+        bad_before = self._instability_warnings()
+        mujoco.mj_step(self.model, d, nstep=self._nstep)
+        if (
+            self._instability_warnings() != bad_before
+            or not np.all(np.isfinite(d.qpos))
+            or not np.all(np.abs(d.qvel[:6]) < 1e3)
+        ):
+            raise SimulationDiverged(
+                f"simulation diverged at t={d.time:.3f} s (map {self.map.name}); reset the world"
+            )
+        x0, x1, y0, y1 = self.map.extent
+        if not (x0 <= d.qpos[0] < x1 and y0 <= d.qpos[1] < y1) or d.qpos[2] < -1.0:
+            raise SimulationDiverged(f"robot left the map at t={d.time:.3f} s; reset the world")
+        return self.observe()
+
+    def _instability_warnings(self) -> int:
+        """MuJoCo's count of bad qpos/qvel/qacc events (it resets the data when one happens)."""
+        w = self.data.warning
+        return sum(int(w[k].number) for k in _INSTABILITY)
+
+    # ------------------------------------------------------------------ sensing
+
+    def features(self, cells: np.ndarray) -> np.ndarray:
+        """A noisy look (n, F) at the cells (n, 2) of (row, col); cells must be on the map."""
+        cells = np.asarray(cells, dtype=int).reshape(-1, 2)
+        if not np.all(self.map.in_bounds(cells)):
+            raise ValueError("features asked for cells outside the map")
+        return look(self.map.appearance[cells[:, 0], cells[:, 1]], self.rng)
