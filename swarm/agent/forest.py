@@ -1,0 +1,695 @@
+"""The evolutionary forest of Manko et al. (2016): an online classifier for any numeric stream.
+
+All six steps of the paper's algorithm, per learned sample (or batch of samples):
+
+1. a population of ``n_trees`` trees T_i = (S_i, X_i, Y_i, N_i, F_i): a bounded reservoir of
+   samples, a random subset of feature names, a class set, a ``Tree`` and a fitness;
+2. each sample goes to the reservoirs of ``k`` randomly chosen trees and is counted in every node
+   on its path through them;
+3. for every other tree the sample is out-of-bag: F <- a*F' + (1-a)*F, F' = 1 if it classified the
+   sample correctly else 0, a = ``fitness_rate``;
+4. every ``recombination_period`` samples the ``n_parents`` fittest trees make a child from the
+   union of their samples, features and classes with the mean of their fitness; the weakest tree
+   leaves (population size is kept);
+5. directed mutation: every ``mutation_period`` samples a tree received, its node budget is
+   ``max_nodes * F``; under budget it grows by its best leaf split, over budget it prunes its nodes
+   of least gain until within budget;
+6. prediction is the fitness-weighted soft vote of the ``n_voters`` fittest trees.
+
+Features are named. ``learn_one(x: dict, y)`` takes names from the dict keys; a missing feature is
+NaN internally and goes right at every split on it; a new name is added to the forest and to each
+tree's feature subset with probability ``feature_fraction``. Batch methods take arrays whose
+column ``j`` is the feature ``feature_names[j]`` (``str(j)`` when ``feature_names`` is None), so a
+tree learned by one forest works in any other forest fed the same columns. ``classes_`` lists the
+labels in order of first appearance: the columns of ``predict_proba_many``.
+
+Reservoirs are "biased": once full, a new sample replaces a random one, so a reservoir holds the
+tree's recent samples (exponentially fading) and the forest follows drift. Memory is
+O(n_trees * reservoir_size * n_features + n_trees * max_nodes * n_classes), whatever the length of
+the stream.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from swarm.agent.tree import Tree, check_label, check_matrix, encode_labels
+
+__all__ = ["EvolutionaryForest", "Member"]
+
+
+@dataclass
+class Member:
+    """A tree of the population with its fitness and provenance."""
+
+    tree: Tree
+    fitness: float
+    origin: str  # "self" or the id of the agent it came from
+    age: int  # samples the forest has seen since the tree was born or adopted
+
+
+class _Pack:
+    """All trees' nodes in fixed segments of flat arrays, for a vectorized walk of every tree."""
+
+    def __init__(self, n_trees: int, seg: int, n_classes: int):
+        size = n_trees * seg
+        self.seg = seg
+        self.off = np.arange(n_trees, dtype=np.int64) * seg
+        self.f = np.zeros(size, dtype=np.int64)
+        self.t = np.full(size, np.inf)
+        self.l = np.arange(size, dtype=np.int64)
+        self.r = np.arange(size, dtype=np.int64)
+        self.leaf = np.ones(size, dtype=bool)
+        self.counts = np.zeros((size, n_classes))
+        self.depth = np.zeros(n_trees, dtype=np.int64)
+
+
+class EvolutionaryForest:
+    """An evolutionary forest classifier (Manko et al., 2016) with a river-style interface.
+
+    Parameters
+    ----------
+    seed
+        Seed of the forest's one ``numpy.random.Generator``.
+    n_trees
+        Population size.
+    k
+        Number of trees whose reservoirs receive each sample (the rest score it out-of-bag).
+    reservoir_size
+        Samples kept per tree (S_i).
+    feature_fraction
+        Share of the features each tree may use (X_i), at least one.
+    fitness_rate
+        ``a`` of F <- a*F' + (1-a)*F.
+    fitness_init
+        Fitness of the initial trees.
+    recombination_period
+        Samples between recombinations.
+    n_parents
+        N: number of fittest trees that make a child.
+    mutation_period
+        Samples a tree receives between two of its mutations.
+    max_nodes
+        Node budget of a tree of fitness 1 (budget is ``max_nodes * F``).
+    max_depth
+        Deepest leaf a split may make.
+    min_samples_leaf
+        Fewest reservoir samples on each side of a new split.
+    n_voters
+        Fittest trees that vote (None: half the population).
+    buffer_size
+        Recent samples kept to score adopted trees.
+    feature_names
+        Names of the columns of batch arrays (None: "0", "1", ...).
+
+    >>> forest = EvolutionaryForest(seed=1)
+    >>> forest.predict_one({"x": 1.0}) is None
+    True
+    >>> for i in range(400):
+    ...     v = (i * 37 % 100) / 100
+    ...     _ = forest.learn_one({"x": v, "noise": (i * 11 % 7) / 7}, "hi" if v > 0.5 else "lo")
+    >>> forest.predict_one({"x": 0.9}), forest.predict_one({"x": 0.1})
+    ('hi', 'lo')
+    """
+
+    def __init__(
+        self,
+        seed: int = 0,
+        *,
+        n_trees: int = 20,
+        k: int = 8,
+        reservoir_size: int = 256,
+        feature_fraction: float = 0.7,
+        fitness_rate: float = 0.02,
+        fitness_init: float = 0.5,
+        recombination_period: int = 200,
+        n_parents: int = 2,
+        mutation_period: int = 4,
+        max_nodes: int = 127,
+        max_depth: int = 16,
+        min_samples_leaf: int = 2,
+        n_voters: int | None = None,
+        buffer_size: int = 256,
+        feature_names: Sequence[str] | None = None,
+    ):
+        if n_trees < 2 or not 1 <= k < n_trees:
+            raise ValueError("need n_trees >= 2 and 1 <= k < n_trees")
+        if not 0.0 < fitness_rate <= 1.0 or not 0.0 < feature_fraction <= 1.0:
+            raise ValueError("fitness_rate and feature_fraction must be in (0, 1]")
+        if reservoir_size < 2 or max_nodes < 1 or n_parents < 1 or n_parents >= n_trees:
+            raise ValueError("need reservoir_size >= 2, max_nodes >= 1, 1 <= n_parents < n_trees")
+        self.seed = seed
+        self.n_trees = n_trees
+        self.k = k
+        self.reservoir_size = reservoir_size
+        self.feature_fraction = feature_fraction
+        self.fitness_rate = fitness_rate
+        self.fitness_init = fitness_init
+        self.recombination_period = recombination_period
+        self.n_parents = n_parents
+        self.mutation_period = mutation_period
+        self.max_nodes = max_nodes
+        self.max_depth = max_depth
+        self.min_samples_leaf = min_samples_leaf
+        self.n_voters = n_voters
+        self.buffer_size = buffer_size
+        self.feature_names = None if feature_names is None else [str(f) for f in feature_names]
+
+        self._rng = np.random.default_rng(seed)
+        self._features: list[str] = []
+        self._fidx: dict[str, int] = {}
+        self._classes: list[Any] = []
+        self._cidx: dict[Any, int] = {}
+        P, R = n_trees, reservoir_size
+        self._trees = [Tree([], []) for _ in range(P)]
+        self._fitness = np.full(P, float(fitness_init))
+        self._origin = ["self"] * P
+        self._age = np.zeros(P, dtype=np.int64)
+        self._since_mut = np.zeros(P, dtype=np.int64)
+        self._res_X = np.zeros((P, R, 0))
+        self._res_y = np.zeros((P, R), dtype=np.int64)
+        self._res_n = np.zeros(P, dtype=np.int64)
+        self._buf_X = np.zeros((buffer_size, 0))
+        self._buf_y = np.zeros(buffer_size, dtype=np.int64)
+        self._buf_n = 0
+        self._buf_pos = 0
+        self._n_seen = 0
+        self._tcols: list[np.ndarray] = [np.zeros(0, np.int64) for _ in range(P)]
+        self._tcls: list[np.ndarray] = [np.zeros(0, np.int64) for _ in range(P)]
+        self._pack = _Pack(P, max(max_nodes, 1) + 2, 0)
+
+    # ------------------------------------------------------------ parameters
+    def get_params(self) -> dict[str, Any]:
+        """The constructor's keywords and their values."""
+        names = inspect.signature(type(self).__init__).parameters
+        return {n: getattr(self, n) for n in names if n != "self"}
+
+    @property
+    def classes_(self) -> list[Any]:
+        """Labels seen so far, in order of first appearance (columns of ``predict_proba_many``)."""
+        return list(self._classes)
+
+    @property
+    def features_(self) -> list[str]:
+        """Feature names seen so far, in order of first appearance."""
+        return list(self._features)
+
+    @property
+    def n_seen(self) -> int:
+        return self._n_seen
+
+    # ------------------------------------------------------- names and labels
+    def _add_features(self, names: Sequence[str]) -> None:
+        new = [n for n in names if n not in self._fidx]
+        if not new:
+            return
+        for name in new:
+            self._fidx[name] = len(self._features)
+            self._features.append(name)
+            take = self._rng.random(self.n_trees) < self.feature_fraction
+            for i, tree in enumerate(self._trees):
+                if take[i] or not tree.features:
+                    tree.add_feature(name)
+                    self._tcols[i] = np.append(self._tcols[i], self._fidx[name])
+        pad = len(new)
+        self._res_X = np.concatenate(
+            [self._res_X, np.full(self._res_X.shape[:2] + (pad,), np.nan)], axis=2
+        )
+        self._buf_X = np.concatenate([self._buf_X, np.full((self.buffer_size, pad), np.nan)], 1)
+
+    def _add_classes(self, labels: Sequence[Any]) -> None:
+        new = [c for c in labels if c not in self._cidx]
+        for c in new:
+            self._cidx[c] = len(self._classes)
+            self._classes.append(c)
+        if new:
+            pk = self._pack
+            pk.counts = np.concatenate([pk.counts, np.zeros((pk.counts.shape[0], len(new)))], 1)
+
+    def _encode_y(self, y: Any, n: int) -> np.ndarray:
+        if isinstance(y, np.ndarray) and y.ndim != 1:
+            raise ValueError(f"labels must be 1-D, got shape {y.shape}")
+        y_in = y if isinstance(y, np.ndarray) else list(y)
+        if len(y_in) != n:
+            raise ValueError(f"{n} rows of features but {len(y_in)} labels")
+        classes, yi = encode_labels(y_in, self._classes)
+        self._add_classes(classes[len(self._classes) :])
+        return yi
+
+    def _columns(self, X: Any) -> tuple[np.ndarray, list[str]]:
+        """A batch as a float array over the forest's feature order (NaN for absent columns)."""
+        X = check_matrix(X)
+        names = self.feature_names
+        if names is None:
+            names = [str(j) for j in range(X.shape[1])]
+        elif X.shape[1] != len(names):
+            raise ValueError(f"expected {len(names)} columns (feature_names), got {X.shape[1]}")
+        return X, names
+
+    def _to_global(self, X: np.ndarray, names: list[str], learn: bool) -> np.ndarray:
+        if learn:
+            self._add_features(names)
+        G = len(self._features)
+        cols = [self._fidx.get(n, -1) for n in names]
+        if cols == list(range(G)):
+            return X
+        Xg = np.full((X.shape[0], G), np.nan)
+        for j, c in enumerate(cols):
+            if c >= 0:
+                Xg[:, c] = X[:, j]
+        return Xg
+
+    def _dict_row(self, x: dict, learn: bool) -> np.ndarray:
+        if not isinstance(x, dict):
+            raise ValueError(f"x must be a dict of feature name -> number, got {type(x).__name__}")
+        names = [str(k) for k in x]
+        try:
+            values = np.array([float(v) for v in x.values()], dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"feature values must be numbers: {exc}") from None
+        if not np.isfinite(values).all():
+            raise ValueError("features must be finite (found NaN or infinity)")
+        if learn:
+            self._add_features(names)
+        row = np.full((1, len(self._features)), np.nan)
+        for name, v in zip(names, values, strict=True):
+            c = self._fidx.get(name)
+            if c is not None:
+                row[0, c] = v
+        return row
+
+    # ------------------------------------------------------------- the pack
+    def _refresh(self, i: int) -> None:
+        """Copy tree i into its segment of the pack."""
+        tree, pk = self._trees[i], self._pack
+        if tree._n > pk.seg:
+            tree._compact()
+        if tree._n > pk.seg:
+            self._rebuild_pack(max(tree._n, pk.seg * 2))
+            return
+        o, n, s = int(pk.off[i]), tree._n, pk.seg
+        local = np.arange(s, dtype=np.int64)
+        feat = tree._feature[:n]
+        internal = feat >= 0
+        f = np.zeros(s, dtype=np.int64)
+        t = np.full(s, np.inf)
+        lft = local.copy()
+        rgt = local.copy()
+        if internal.any():
+            f[:n][internal] = self._tcols[i][feat[internal]]
+            t[:n][internal] = tree._threshold[:n][internal]
+            lft[:n][internal] = tree._left[:n][internal]
+            rgt[:n][internal] = tree._right[:n][internal]
+        pk.f[o : o + s] = f
+        pk.t[o : o + s] = t
+        pk.l[o : o + s] = lft + o
+        pk.r[o : o + s] = rgt + o
+        pk.leaf[o : o + s] = True
+        pk.leaf[o : o + n][internal] = False
+        pk.counts[o : o + s] = 0.0
+        if len(tree.classes):
+            pk.counts[o : o + n, self._tcls[i]] = tree._counts[:n]
+        pk.depth[i] = int(tree._depth[:n].max())
+
+    def _rebuild_pack(self, seg: int | None = None) -> None:
+        seg = max(seg or 0, max(t._n for t in self._trees), self.max_nodes + 2)
+        self._pack = _Pack(self.n_trees, seg, len(self._classes))
+        for i in range(self.n_trees):
+            self._refresh(i)
+
+    def _walk(self, Xg: np.ndarray, trees: np.ndarray, record: bool = False):
+        """Packed node each row reaches in each of ``trees`` (and the path when ``record``)."""
+        pk = self._pack
+        node = np.repeat(pk.off[trees][None, :], Xg.shape[0], axis=0)
+        rows = np.arange(Xg.shape[0])[:, None]
+        path = [node] if record else None
+        if Xg.shape[1] == 0:
+            return node, path
+        for _ in range(int(pk.depth[trees].max())):
+            if pk.leaf[node].all():
+                break
+            go_left = Xg[rows, pk.f[node]] <= pk.t[node]
+            node = np.where(go_left, pk.l[node], pk.r[node])
+            if record:
+                path.append(node)
+        return node, path
+
+    # ------------------------------------------------------------- learning
+    def learn_one(self, x: dict, y: Any) -> EvolutionaryForest:
+        """Learn one sample: ``x`` maps feature names to numbers."""
+        y = check_label(y)
+        row = self._dict_row(x, learn=True)
+        self._add_classes([y])
+        self._learn(row, np.array([self._cidx[y]], dtype=np.int64))
+        return self
+
+    def learn_many(self, X: Any, y: Any) -> EvolutionaryForest:
+        """Learn a batch: ``X`` (n, n_features) array, ``y`` n labels (see the module docstring)."""
+        X, names = self._columns(X)
+        yi = self._encode_y(y, X.shape[0])
+        if X.shape[0]:
+            self._learn(self._to_global(X, names, learn=True), yi)
+        return self
+
+    def _learn(self, Xg: np.ndarray, yi: np.ndarray) -> None:
+        n, P, a = Xg.shape[0], self.n_trees, self.fitness_rate
+        everyone = np.arange(P)
+        # 2. each sample goes to k random trees
+        inbag = np.zeros((n, P), dtype=bool)
+        picks = np.argpartition(self._rng.random((n, P)), self.k - 1, axis=1)[:, : self.k]
+        inbag[np.arange(n)[:, None], picks] = True
+        node, path = self._walk(Xg, everyone, record=True)
+        # 3. out-of-bag fitness, F <- a F' + (1 - a) F for each OOB sample in order
+        leaf_counts = self._pack.counts[node]  # (n, P, C)
+        pred = np.where(leaf_counts.sum(axis=2) > 0, leaf_counts.argmax(axis=2), -1)
+        correct = pred == yi[:, None]
+        oob = ~inbag
+        after = np.cumsum(oob[::-1], axis=0)[::-1] - oob
+        decay = (1.0 - a) ** oob.sum(axis=0)
+        gain = (oob & correct) * (a * (1.0 - a) ** after)
+        self._fitness = decay * self._fitness + gain.sum(axis=0)
+        # 2. reservoirs and path counts of the in-bag trees
+        trees, rows = np.nonzero(inbag.T)  # (tree, row) pairs grouped by tree
+        for i in np.unique(trees):
+            tree = self._trees[i]
+            missing = set(np.unique(yi[inbag[:, i]]).tolist()) - set(self._tcls[i].tolist())
+            for c in sorted(missing):
+                tree.add_class(self._classes[c])
+                self._tcls[i] = np.append(self._tcls[i], c)
+        self._store(rows, trees, Xg, yi)
+        self._count(path, inbag, yi)
+        self._age += n
+        self._since_mut += inbag.sum(axis=0)
+        self._remember(Xg, yi)
+        before = self._n_seen
+        self._n_seen += n
+        # 5. directed mutation
+        for i in np.flatnonzero(self._since_mut >= self.mutation_period):
+            self._since_mut[i] = 0
+            if self._mutate(i):
+                self._refresh(i)
+        # 4. recombination
+        period = self.recombination_period
+        for _ in range(self._n_seen // period - before // period):
+            self._recombine()
+
+    def _store(self, rows: np.ndarray, trees: np.ndarray, Xg: np.ndarray, yi: np.ndarray) -> None:
+        R = self.reservoir_size
+        if not rows.size:
+            return
+        starts = np.r_[0, np.flatnonzero(trees[1:] != trees[:-1]) + 1]
+        rank = np.arange(trees.size) - np.repeat(starts, np.diff(np.r_[starts, trees.size]))
+        slot = self._res_n[trees] + rank
+        full = slot >= R
+        slot[full] = self._rng.integers(0, R, size=int(full.sum()))
+        self._res_X[trees, slot] = Xg[rows]
+        self._res_y[trees, slot] = yi[rows]
+        self._res_n = np.minimum(self._res_n + np.bincount(trees, minlength=self.n_trees), R)
+
+    def _count(self, path: list[np.ndarray], inbag: np.ndarray, yi: np.ndarray) -> None:
+        pk = self._pack
+        C = len(self._classes)
+        steps = np.stack(path)  # (D+1, n, P)
+        moved = np.ones(steps.shape, dtype=bool)
+        moved[1:] = steps[1:] != steps[:-1]
+        moved &= inbag[None]
+        keys = steps[moved] * C + np.broadcast_to(yi[None, :, None], steps.shape)[moved]
+        delta = np.bincount(keys, minlength=pk.counts.size).reshape(pk.counts.shape)
+        pk.counts += delta
+        for i in np.flatnonzero(inbag.any(axis=0)):
+            o, n = int(pk.off[i]), self._trees[i]._n
+            self._trees[i]._counts[:n] += delta[o : o + n][:, self._tcls[i]]
+
+    def _remember(self, Xg: np.ndarray, yi: np.ndarray) -> None:
+        B = self.buffer_size
+        if B <= 0:
+            return
+        Xg, yi = Xg[-B:], yi[-B:]
+        idx = (self._buf_pos + np.arange(yi.size)) % B
+        self._buf_X[idx] = Xg
+        self._buf_y[idx] = yi
+        self._buf_pos = int((self._buf_pos + yi.size) % B)
+        self._buf_n = min(self._buf_n + yi.size, B)
+
+    def _budget(self, fitness: float) -> int:
+        b = max(1, int(self.max_nodes * max(fitness, 0.0)))
+        return b if b % 2 else b - 1
+
+    def _local_samples(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        n = int(self._res_n[i])
+        X = self._res_X[i, :n][:, self._tcols[i]]
+        inv = np.full(max(len(self._classes), 1), -1, dtype=np.int64)
+        inv[self._tcls[i]] = np.arange(self._tcls[i].size)
+        y = inv[self._res_y[i, :n]]
+        keep = y >= 0
+        return X[keep], y[keep]
+
+    def _mutate(self, i: int) -> bool:
+        """Grow by the best leaf split under budget, prune least-gain nodes over it."""
+        tree = self._trees[i]
+        budget = self._budget(float(self._fitness[i]))
+        if tree.n_nodes > budget:
+            while tree.n_nodes > budget and tree.prune():
+                pass
+            return True
+        if tree.n_nodes + 2 <= budget and self._res_n[i] >= 2 * self.min_samples_leaf:
+            X, y = self._local_samples(i)
+            return tree._grow(
+                X, y, max_depth=self.max_depth, min_samples_leaf=self.min_samples_leaf
+            )
+        return False
+
+    def _recombine(self) -> None:
+        """The N fittest make a child from the union of their S, X and Y; the weakest leaves."""
+        order = np.argsort(-self._fitness, kind="stable")
+        parents = order[: self.n_parents]
+        weakest = int(order[-1])
+        features: list[str] = []
+        classes: list[Any] = []
+        for p in parents:
+            features += [f for f in self._trees[p].features if f not in features]
+            classes += [c for c in self._trees[p].classes if c not in classes]
+        Xs = np.concatenate([self._res_X[p, : self._res_n[p]] for p in parents])
+        ys = np.concatenate([self._res_y[p, : self._res_n[p]] for p in parents])
+        if ys.size > self.reservoir_size:
+            keep = np.sort(self._rng.choice(ys.size, self.reservoir_size, replace=False))
+            Xs, ys = Xs[keep], ys[keep]
+        fitness = float(self._fitness[parents].mean())
+        cols = np.array([self._fidx[f] for f in features], dtype=np.int64)
+        tcls = np.array([self._cidx[c] for c in classes], dtype=np.int64)
+        inv = np.full(max(len(self._classes), 1), -1, dtype=np.int64)
+        inv[tcls] = np.arange(tcls.size)
+        child = Tree(features, classes, capacity=15)
+        child._fit_from(
+            Xs[:, cols],
+            inv[ys],
+            self.max_depth,
+            self._budget(fitness),
+            self.min_samples_leaf,
+            0.0,
+        )
+        self._place(weakest, child, fitness, "self", cols, tcls)
+        m = ys.size
+        self._res_X[weakest, :m] = Xs
+        self._res_y[weakest, :m] = ys
+        self._res_n[weakest] = m
+
+    def _place(self, i: int, tree: Tree, fitness: float, origin: str, cols, tcls) -> None:
+        self._trees[i] = tree
+        self._tcols[i] = cols
+        self._tcls[i] = tcls
+        self._fitness[i] = fitness
+        self._origin[i] = origin
+        self._age[i] = 0
+        self._since_mut[i] = 0
+        self._res_n[i] = 0
+        self._refresh(i)
+
+    # ------------------------------------------------------------ prediction
+    def _voters(self) -> np.ndarray:
+        m = self.n_voters or max(1, self.n_trees // 2)
+        return np.argsort(-self._fitness, kind="stable")[: min(m, self.n_trees)]
+
+    def _proba(self, Xg: np.ndarray) -> np.ndarray:
+        C = len(self._classes)
+        if C == 0:
+            return np.zeros((Xg.shape[0], 0))
+        voters = self._voters()
+        node, _ = self._walk(Xg, voters)
+        c = self._pack.counts[node]  # (n, V, C)
+        total = c.sum(axis=2, keepdims=True)
+        w = np.maximum(self._fitness[voters], 0.0)[None, :, None] * (total > 0)
+        votes = (c / np.where(total > 0, total, 1.0) * w).sum(axis=1)
+        s = votes.sum(axis=1, keepdims=True)
+        return np.where(s > 0, votes / np.where(s > 0, s, 1.0), 1.0 / C)
+
+    def predict_proba_one(self, x: dict) -> dict[Any, float]:
+        """``{label: probability}`` over ``classes_`` (``{}`` before any learning)."""
+        p = self._proba(self._dict_row(x, learn=False))[0]
+        return {c: float(v) for c, v in zip(self._classes, p, strict=True)}
+
+    def predict_one(self, x: dict) -> Any:
+        """The most probable label (None before any learning)."""
+        p = self._proba(self._dict_row(x, learn=False))[0]
+        return self._classes[int(p.argmax())] if p.size else None
+
+    def predict_proba_many(self, X: Any) -> np.ndarray:
+        """``(n, len(classes_))`` probabilities, columns in ``classes_`` order ((n, 0) if empty)."""
+        X, names = self._columns(X)
+        return self._proba(self._to_global(X, names, learn=False))
+
+    def predict_many(self, X: Any) -> np.ndarray:
+        """The most probable label of each row (an array of None before any learning)."""
+        p = self.predict_proba_many(X)
+        if p.shape[1] == 0:
+            return np.full(p.shape[0], None, dtype=object)
+        labels = np.empty(p.shape[0], dtype=object)
+        labels[:] = [self._classes[j] for j in p.argmax(axis=1)]
+        kinds = {type(c) for c in self._classes}
+        return np.asarray(labels.tolist()) if len(kinds) == 1 else labels
+
+    # -------------------------------------------------------------- exchange
+    def fittest(self, n: int = 1) -> list[Member]:
+        """The ``n`` fittest trees (copies), best first."""
+        order = np.argsort(-self._fitness, kind="stable")[:n]
+        return [
+            Member(
+                self._trees[i].copy(), float(self._fitness[i]), self._origin[i], int(self._age[i])
+            )
+            for i in order
+        ]
+
+    def score_tree(self, tree: Tree) -> float | None:
+        """Accuracy of ``tree`` on the recent-sample buffer (None if the buffer is empty)."""
+        if self._buf_n == 0 or not tree.classes:
+            return None if self._buf_n == 0 else 0.0
+        cols = [self._fidx.get(f, -1) for f in tree.features]
+        X = np.full((self._buf_n, len(cols)), np.nan)
+        for j, c in enumerate(cols):
+            if c >= 0:
+                X[:, j] = self._buf_X[: self._buf_n, c]
+        leaf = tree.apply(X)
+        counts = tree._counts[leaf]
+        pred = np.where(counts.sum(axis=1) > 0, counts.argmax(axis=1), -1)
+        labels = [self._cidx.get(c, -1) for c in tree.classes]
+        mapped = np.array(labels + [-2], dtype=np.int64)[pred]
+        return float((mapped == self._buf_y[: self._buf_n]).mean())
+
+    def adopt(self, tree: Tree | dict, origin: str, fitness: float | None = None) -> bool:
+        """Let a tree from elsewhere compete; True if it entered the population.
+
+        It is scored on the recent-sample buffer (all out-of-bag for it). With an empty buffer it
+        gets ``fitness`` (the sender's claim), capped at the population's median. It replaces the
+        weakest tree if it scores higher. It then lives like any tree: it starts an empty
+        reservoir, its counts keep updating, and it mutates and dies by the same rule.
+        """
+        tree = Tree.from_dict(tree) if isinstance(tree, dict) else tree.copy()
+        score = self.score_tree(tree)
+        median = float(np.median(self._fitness))
+        if score is None:
+            score = median if fitness is None else min(float(fitness), median)
+        weakest = int(np.argsort(-self._fitness, kind="stable")[-1])
+        if not score > self._fitness[weakest]:
+            return False
+        self._add_features(tree.features)
+        self._add_classes(tree.classes)
+        cols = np.array([self._fidx[f] for f in tree.features], dtype=np.int64)
+        tcls = np.array([self._cidx[c] for c in tree.classes], dtype=np.int64)
+        self._place(weakest, tree, score, str(origin), cols, tcls)
+        return True
+
+    def stats(self) -> list[dict[str, Any]]:
+        """Fitness, size, age and origin of every tree."""
+        return [
+            {
+                "fitness": float(self._fitness[i]),
+                "nodes": t.n_nodes,
+                "depth": t.depth,
+                "age": int(self._age[i]),
+                "origin": self._origin[i],
+                "samples": int(self._res_n[i]),
+                "features": list(t.features),
+            }
+            for i, t in enumerate(self._trees)
+        ]
+
+    # ------------------------------------------------------------ checkpoint
+    def state_dict(self) -> dict[str, Any]:
+        """The whole state as plain data (numbers, strings, lists, dicts, numpy arrays)."""
+        rng = self._rng.bit_generator.state
+        return {
+            "params": self.get_params(),
+            "rng": {"bit_generator": rng["bit_generator"], "state": _ints_to_str(rng)},
+            "features": list(self._features),
+            "classes": list(self._classes),
+            "trees": [t._raw_state() for t in self._trees],
+            "fitness": self._fitness.copy(),
+            "origin": list(self._origin),
+            "age": self._age.copy(),
+            "since_mut": self._since_mut.copy(),
+            "res_X": self._res_X.copy(),
+            "res_y": self._res_y.copy(),
+            "res_n": self._res_n.copy(),
+            "buf_X": self._buf_X.copy(),
+            "buf_y": self._buf_y.copy(),
+            "buf_n": self._buf_n,
+            "buf_pos": self._buf_pos,
+            "n_seen": self._n_seen,
+        }
+
+    @classmethod
+    def from_state(cls, d: dict[str, Any]) -> EvolutionaryForest:
+        """A forest that predicts and continues learning exactly as the one that made ``d``."""
+        forest = cls(**d["params"])
+        forest._rng.bit_generator.state = _str_to_ints(d["rng"]["state"])
+        forest._features = list(d["features"])
+        forest._fidx = {f: i for i, f in enumerate(forest._features)}
+        forest._classes = list(d["classes"])
+        forest._cidx = {c: i for i, c in enumerate(forest._classes)}
+        forest._trees = [Tree._from_raw_state(s) for s in d["trees"]]
+        forest._fitness = np.asarray(d["fitness"], np.float64).copy()
+        forest._origin = list(d["origin"])
+        forest._age = np.asarray(d["age"], np.int64).copy()
+        forest._since_mut = np.asarray(d["since_mut"], np.int64).copy()
+        G = len(forest._features)
+        P, R = forest.n_trees, forest.reservoir_size
+        forest._res_X = np.asarray(d["res_X"], np.float64).reshape(P, R, G).copy()
+        forest._res_y = np.asarray(d["res_y"], np.int64).reshape(P, R).copy()
+        forest._res_n = np.asarray(d["res_n"], np.int64).copy()
+        forest._buf_X = np.asarray(d["buf_X"], np.float64).reshape(forest.buffer_size, G).copy()
+        forest._buf_y = np.asarray(d["buf_y"], np.int64).copy()
+        forest._buf_n, forest._buf_pos = int(d["buf_n"]), int(d["buf_pos"])
+        forest._n_seen = int(d["n_seen"])
+        forest._tcols = [
+            np.array([forest._fidx[f] for f in t.features], np.int64) for t in forest._trees
+        ]
+        forest._tcls = [
+            np.array([forest._cidx[c] for c in t.classes], np.int64) for t in forest._trees
+        ]
+        forest._rebuild_pack()
+        return forest
+
+    def __repr__(self) -> str:
+        return f"EvolutionaryForest(seed={self.seed}, n_trees={self.n_trees}, seen={self._n_seen})"
+
+
+def _ints_to_str(state: Any) -> Any:
+    """Generator state with its (128-bit) ints as strings, so msgpack can carry it."""
+    if isinstance(state, dict):
+        return {k: _ints_to_str(v) for k, v in state.items()}
+    if isinstance(state, int) and not isinstance(state, bool):
+        return {"int": str(state)}
+    return state
+
+
+def _str_to_ints(state: Any) -> Any:
+    if isinstance(state, dict):
+        if set(state) == {"int"}:
+            return int(state["int"])
+        return {k: _str_to_ints(v) for k, v in state.items()}
+    return state
