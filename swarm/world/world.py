@@ -16,6 +16,7 @@ climb. The robot reads only its pose, its speed, its wheel speeds and what cells
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -42,11 +43,11 @@ while pressed against a wall): the wall, not the damping, stops it."""
 HFIELD_PER_CELL = 2
 """Heightfield samples per map cell along each axis (0.25 m apart: wider than a wheel)."""
 RELIEF_SEED = 7
-_INSTABILITY = (
-    mujoco.mjtWarning.mjWARN_BADQPOS,
-    mujoco.mjtWarning.mjWARN_BADQVEL,
-    mujoco.mjtWarning.mjWARN_BADQACC,
-)
+_INSTABILITY = [
+    int(mujoco.mjtWarning.mjWARN_BADQPOS),
+    int(mujoco.mjtWarning.mjWARN_BADQVEL),
+    int(mujoco.mjtWarning.mjWARN_BADQACC),
+]
 
 
 class SimulationDiverged(RuntimeError):
@@ -146,7 +147,6 @@ class World:
         self.data = mujoco.MjData(self.model)
         self._nstep = int(round(CONTROL_PERIOD / TIMESTEP))
         self._hfield = heightfield(map)
-        self._jnt_left = self.model.joint("wheel_left").id
         self._dof = np.array(
             [self.model.jnt_dofadr[self.model.joint(n).id] for n in ("wheel_left", "wheel_right")]
         )
@@ -172,7 +172,8 @@ class World:
         self.data.qpos[0:3] = (x, y, ground + WHEEL_RADIUS + 0.002)
         self.data.qpos[3:7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
         self._command = (0.0, 0.0)
-        self._set_damping(tuple(int(v) for v in cell))
+        self._damped_kp = None
+        self._set_damping((int(cell[0]), int(cell[1])))
         mujoco.mj_forward(self.model, self.data)
         # settle onto the ground before the first command
         mujoco.mj_step(self.model, self.data, nstep=50)
@@ -188,28 +189,35 @@ class World:
         return float(self._hfield[max(r - 2, 0) : r + 3, max(c - 2, 0) : c + 3].max())
 
     def _set_damping(self, cell: tuple[int, int]) -> None:
-        kp = self.map.kp[cell] if self.map.in_bounds(np.array(cell)) else 0.0
-        kp = max(float(kp), MIN_DAMPING_KP)
-        self.model.dof_damping[self._dof] = KV * (1.0 / kp - 1.0)
+        """Wheel damping for the ground of ``cell``: steady speed ratio = Kp (written on change)."""
+        r, c = cell
+        rows, cols = self.map.shape
+        kp = float(self.map.kp[r, c]) if 0 <= r < rows and 0 <= c < cols else 0.0
+        kp = max(kp, MIN_DAMPING_KP)
+        if kp != self._damped_kp:
+            self.model.dof_damping[self._dof] = KV * (1.0 / kp - 1.0)
+            self._damped_kp = kp
+
+    def _cell(self, x: float, y: float) -> tuple[int, int]:
+        cs, (x0, y0) = self.map.cell_size, self.map.origin
+        return (math.floor((y - y0) / cs), math.floor((x - x0) / cs))
 
     def observe(self) -> Observation:
         """The robot's current observation (no physics step)."""
         d = self.data
-        x, y = float(d.qpos[0]), float(d.qpos[1])
-        w, qx, qy, qz = d.qpos[3:7]
-        yaw = float(np.arctan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz)))
-        speed = float(d.qvel[0] * np.cos(yaw) + d.qvel[1] * np.sin(yaw))
-        wl, wr = (d.qvel[self._dof] * WHEEL_RADIUS).tolist()
-        cell = self.map.cell_of(np.array([x, y]))
+        x, y, _, w, qx, qy, qz = d.qpos[0:7].tolist()
+        vx, vy = d.qvel[0:2].tolist()
+        yaw = math.atan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+        wl, wr = d.qvel[self._dof].tolist()
         return Observation(
             time=float(d.time),
             x=x,
             y=y,
             yaw=yaw,
-            speed=speed,
-            wheel_speeds=(float(wl), float(wr)),
+            speed=vx * math.cos(yaw) + vy * math.sin(yaw),
+            wheel_speeds=(wl * WHEEL_RADIUS, wr * WHEEL_RADIUS),
             command=self._command,
-            cell=(int(cell[0]), int(cell[1])),
+            cell=self._cell(x, y),
         )
 
     # ------------------------------------------------------------------ stepping
@@ -219,36 +227,37 @@ class World:
 
         Commands beyond ``MAX_WHEEL_SPEED`` are clipped; NaN or infinite ones raise ValueError.
         """
-        cmd = np.asarray(command, dtype=float).reshape(-1)
-        if cmd.shape != (2,):
-            raise ValueError(f"command must be (left, right) wheel speeds, got {command!r}")
-        if not np.all(np.isfinite(cmd)):
+        try:
+            left, right = (float(v) for v in command)
+        except (TypeError, ValueError):
+            msg = f"command must be (left, right) wheel speeds, got {command!r}"
+            raise ValueError(msg) from None
+        if not (math.isfinite(left) and math.isfinite(right)):
             raise ValueError(f"command must be finite, got {command!r}")
-        cmd = np.clip(cmd, -MAX_WHEEL_SPEED, MAX_WHEEL_SPEED)
-        self._command = (float(cmd[0]), float(cmd[1]))
+        left = min(max(left, -MAX_WHEEL_SPEED), MAX_WHEEL_SPEED)
+        right = min(max(right, -MAX_WHEEL_SPEED), MAX_WHEEL_SPEED)
+        self._command = (left, right)
         d = self.data
-        cell = self.map.cell_of(d.qpos[0:2])
-        self._set_damping((int(cell[0]), int(cell[1])))
-        d.ctrl[:] = cmd / WHEEL_RADIUS
+        x, y = d.qpos[0:2].tolist()
+        self._set_damping(self._cell(x, y))
+        d.ctrl[0] = left / WHEEL_RADIUS
+        d.ctrl[1] = right / WHEEL_RADIUS
         bad_before = self._instability_warnings()
         mujoco.mj_step(self.model, d, nstep=self._nstep)
-        if (
-            self._instability_warnings() != bad_before
-            or not np.all(np.isfinite(d.qpos))
-            or not np.all(np.abs(d.qvel[:6]) < 1e3)
-        ):
+        state = d.qpos.tolist() + d.qvel.tolist()
+        if self._instability_warnings() != bad_before or not all(map(math.isfinite, state)):
             raise SimulationDiverged(
                 f"simulation diverged at t={d.time:.3f} s (map {self.map.name}); reset the world"
             )
+        obs = self.observe()
         x0, x1, y0, y1 = self.map.extent
-        if not (x0 <= d.qpos[0] < x1 and y0 <= d.qpos[1] < y1) or d.qpos[2] < -1.0:
+        if not (x0 <= obs.x < x1 and y0 <= obs.y < y1) or state[2] < -1.0:
             raise SimulationDiverged(f"robot left the map at t={d.time:.3f} s; reset the world")
-        return self.observe()
+        return obs
 
     def _instability_warnings(self) -> int:
         """MuJoCo's count of bad qpos/qvel/qacc events (it resets the data when one happens)."""
-        w = self.data.warning
-        return sum(int(w[k].number) for k in _INSTABILITY)
+        return int(self.data.warning.number[_INSTABILITY].sum())
 
     # ------------------------------------------------------------------ sensing
 
