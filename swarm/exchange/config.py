@@ -1,0 +1,133 @@
+"""How a mesh connects: :class:`MeshConfig`, its zenoh configuration, and local endpoint plans.
+
+>>> cfg = MeshConfig(swarm_id="demo", agent_id="r1", listen=["tcp/127.0.0.1:7450"])
+>>> cfg.mode, cfg.listen
+('peer', ('tcp/127.0.0.1:7450',))
+>>> plan = local_endpoints(3, base_port=7450)
+>>> plan[1].listen, plan[1].connect
+('tcp/127.0.0.1:7451', ['tcp/127.0.0.1:7450', 'tcp/127.0.0.1:7452'])
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+from contextlib import ExitStack
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+import zenoh
+
+from swarm.exchange.keys import validate_id
+
+MODES = ("peer", "client")
+LOCALHOST = "127.0.0.1"
+
+
+@dataclass(frozen=True)
+class MeshConfig:
+    """One agent's view of the network.
+
+    ``mode`` "peer" (default) listens on ``listen`` (default ``tcp/127.0.0.1:0``, loopback only)
+    and connects to ``connect``; "client" connects to the routers in ``connect``. Multicast
+    scouting is off unless ``config_file`` (a user's zenoh json5 file) is given: then that file is
+    the base and only ``mode`` and non-empty ``listen``/``connect`` are set over it.
+    Inbound: a queue of ``queue_size`` messages (drop-oldest) and, per sender, a token bucket of
+    ``rate_limit`` messages/s with bursts of ``rate_burst``.
+    """
+
+    swarm_id: str = "default"
+    agent_id: str = "agent"
+    mode: str = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    config_file: str | None = None
+    queue_size: int = 1024
+    rate_limit: float = 1000.0
+    rate_burst: float = 500.0
+    query_timeout: float = 2.0
+    extra: dict[str, Any] = field(default_factory=dict)  # zenoh json5 path -> value, set last
+
+    def __post_init__(self) -> None:
+        validate_id(self.swarm_id, "swarm_id")
+        validate_id(self.agent_id, "agent_id")
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        for name in ("listen", "connect"):
+            value = getattr(self, name)
+            if isinstance(value, str):
+                value = [part for part in value.split(",") if part]
+            object.__setattr__(self, name, tuple(str(v) for v in value))
+        if self.mode == "client" and self.listen:
+            raise ValueError("a client does not listen: give routers in 'connect' instead")
+        if self.mode == "client" and not self.connect and self.config_file is None:
+            raise ValueError("a client needs at least one router endpoint in 'connect'")
+        if self.queue_size < 1 or self.rate_limit <= 0 or self.rate_burst < 1:
+            raise ValueError("queue_size, rate_limit and rate_burst must be positive")
+        if self.query_timeout <= 0:
+            raise ValueError("query_timeout must be positive")
+
+    def to_dict(self) -> dict[str, Any]:
+        data = asdict(self)
+        data["listen"], data["connect"] = list(self.listen), list(self.connect)
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> MeshConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown mesh config keys: {sorted(unknown)}")
+        return cls(**data)
+
+    def to_zenoh(self) -> zenoh.Config:
+        """The zenoh session configuration this config stands for."""
+        if self.config_file is not None:
+            conf = zenoh.Config.from_file(self.config_file)
+        else:
+            conf = zenoh.Config()
+            conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("mode", json.dumps(self.mode))
+        listen = list(self.listen)
+        if not listen and self.mode == "peer" and self.config_file is None:
+            listen = [f"tcp/{LOCALHOST}:0"]
+        if listen:
+            conf.insert_json5("listen/endpoints", json.dumps(listen))
+        if self.connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        for path, value in self.extra.items():
+            conf.insert_json5(path, json.dumps(value))
+        return conf
+
+
+@dataclass(frozen=True)
+class LocalEndpoints:
+    """One agent's part of a localhost full mesh: where it listens, whom it connects to."""
+
+    listen: str
+    connect: list[str]
+
+
+def free_ports(n: int, host: str = LOCALHOST) -> list[int]:
+    """``n`` distinct TCP ports free on ``host`` right now (bound, read, released together)."""
+    with ExitStack() as stack:
+        ports = []
+        for _ in range(n):
+            sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_STREAM))
+            sock.bind((host, 0))
+            ports.append(sock.getsockname()[1])
+        return ports
+
+
+def local_endpoints(n: int, base_port: int | None = None) -> list[LocalEndpoints]:
+    """Endpoints for ``n`` peers on this machine, each reaching every other.
+
+    Agent ``i`` listens on its own loopback port and connects to all the others' (zenoh keeps one
+    session per pair and retries connections to peers that are not up yet). Ports are
+    ``base_port + i`` or, without ``base_port``, ports free now.
+    """
+    if n < 1:
+        raise ValueError("need at least one agent")
+    ports = free_ports(n) if base_port is None else [base_port + i for i in range(n)]
+    urls = [f"tcp/{LOCALHOST}:{port}" for port in ports]
+    return [LocalEndpoints(url, [u for u in urls if u != url]) for url in urls]

@@ -1,0 +1,290 @@
+"""The zenoh mesh: gossip of tree bundles, clocks and poses, membership, catch-up for late joiners.
+
+Per agent ``A`` of swarm ``S`` (see :mod:`swarm.exchange.keys`):
+
+- puts tree bundles on ``swarm/S/trees/A``, poses on ``swarm/S/pose/A``, clock ticks on
+  ``swarm/S/clock/A`` and a goodbye on ``swarm/S/bye/A``; subscribes to ``swarm/S/<channel>/*``;
+- holds the liveliness token ``swarm/S/alive/A`` and watches ``swarm/S/alive/*`` (with history)
+  for membership: a peer joins when its token appears, leaves when it goes (killed processes
+  included) or when it says goodbye;
+- answers queries on ``swarm/S/best/A`` with its last bundle, and queries ``swarm/S/best/*`` at
+  start and ``swarm/S/best/P`` whenever a peer P joins, so that a late joiner catches up at once.
+
+zenoh's callbacks only check size and rate and queue raw bytes (:class:`Inbox`); decoding and all
+state changes happen in the caller's thread, whenever a public method is called. ``Mesh``
+satisfies ``swarm.agent.gossip.Gossip``.
+
+>>> from swarm.exchange.config import MeshConfig
+>>> with Mesh(MeshConfig(swarm_id="doc", agent_id="solo")) as mesh:
+...     mesh.publish_clock(1.0)
+...     sorted(mesh.peers()), mesh.take_trees(), mesh.peer_clocks()
+([], [], {})
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import threading
+from collections import deque
+from typing import Any
+
+import zenoh
+
+from swarm.exchange import codec
+from swarm.exchange.codec import DecodeError
+from swarm.exchange.config import LocalEndpoints, MeshConfig, local_endpoints
+from swarm.exchange.inbox import Inbox
+from swarm.exchange.keys import ALIVE, BEST, CHANNELS, Keys
+
+__all__ = ["Mesh", "MeshConfig", "LocalEndpoints", "local_endpoints"]
+
+log = logging.getLogger("swarm.exchange")
+
+#: channel a message arrived on -> the message kind it must carry
+_KIND_OF = {**{channel: channel for channel in CHANNELS}, BEST: "trees"}
+MAX_PENDING_OFFERS = 4096
+MAX_EVENTS = 4096
+
+
+class Mesh:
+    """One agent's zenoh session, as the small interface the agent loop needs."""
+
+    def __init__(self, config: MeshConfig) -> None:
+        self.config = config
+        self.agent_id = config.agent_id
+        self.swarm_id = config.swarm_id
+        self.keys = Keys(config.swarm_id, config.agent_id)
+        self._inbox = Inbox(
+            config.queue_size, config.rate_limit, config.rate_burst, codec.MAX_MESSAGE_BYTES
+        )
+        self._seq = itertools.count()
+        self._sim_time = 0.0
+        self._best: bytes | None = None
+        self._lock = threading.Lock()  # guards membership, touched by zenoh's threads
+        self._alive: set[str] = set()
+        self._events: deque[tuple[str, str]] = deque(maxlen=MAX_EVENTS)
+        self._to_query: list[str] = []
+        self._clocks: dict[str, float] = {}
+        self._poses: dict[str, tuple[float, float, float, float]] = {}
+        self._tree_seq: dict[str, int] = {}
+        self._offers: deque[dict[str, Any]] = deque()
+        self._warned: set[tuple[str, str]] = set()
+        self._closed = False
+
+        self._session = zenoh.open(config.to_zenoh())
+        try:
+            self._declare()
+        except BaseException:
+            self._session.close()
+            raise
+
+    def _declare(self) -> None:
+        session, keys = self._session, self.keys
+        self._publishers = {ch: session.declare_publisher(keys.own(ch)) for ch in CHANNELS}
+        self._subscribers = [
+            session.declare_subscriber(
+                keys.all_of(channel), self._on_sample, allowed_origin=zenoh.Locality.REMOTE
+            )
+            for channel in CHANNELS
+        ]
+        self._queryable = session.declare_queryable(keys.best, self._on_query, complete=True)
+        liveliness = session.liveliness()
+        self._alive_sub = liveliness.declare_subscriber(
+            keys.all_of(ALIVE), self._on_alive, history=True
+        )
+        self._token = liveliness.declare_token(keys.alive)  # last: peers see us fully declared
+        self._query(keys.all_of(BEST))
+
+    # ------------------------------------------------------------------ zenoh threads: keep short
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        payload = sample.payload
+        self._inbox.offer(Keys.channel_of(key), Keys.agent_of(key), payload.to_bytes, len(payload))
+
+    def _on_reply(self, reply: zenoh.Reply) -> None:
+        sample = reply.ok
+        if sample is None:
+            self._inbox.count("query_errors")
+            return
+        key = str(sample.key_expr)
+        if Keys.agent_of(key) == self.agent_id:
+            return
+        payload = sample.payload
+        self._inbox.offer(BEST, Keys.agent_of(key), payload.to_bytes, len(payload))
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        try:
+            best = self._best
+            if best is not None:
+                query.reply(self.keys.best, best)  # on our concrete key, never the wildcard
+        finally:
+            query.drop()
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        agent = Keys.agent_of(str(sample.key_expr))
+        if agent == self.agent_id:
+            return
+        if sample.kind == zenoh.SampleKind.PUT:
+            with self._lock:
+                if agent not in self._alive:
+                    self._alive.add(agent)
+                    self._events.append(("joined", agent))
+                    self._to_query.append(agent)
+        else:
+            self._leave(agent)
+
+    def _leave(self, agent: str) -> None:
+        with self._lock:
+            if agent not in self._alive:
+                return
+            self._alive.discard(agent)
+            self._events.append(("left", agent))
+            self._clocks.pop(agent, None)
+            self._poses.pop(agent, None)
+            self._tree_seq.pop(agent, None)  # a restarted agent counts its seq from 0 again
+        self._inbox.forget(agent)
+
+    # ---------------------------------------------------------------------------- caller's thread
+
+    def _query(self, selector: str) -> None:
+        self._session.get(selector, self._on_reply, timeout=self.config.query_timeout)
+
+    def _pump(self) -> None:
+        """Ask new peers for their best bundle; decode and apply everything queued."""
+        if self._closed:
+            return
+        with self._lock:
+            joined, self._to_query = self._to_query, []
+        for agent in joined:
+            self._query(self.keys.of(BEST, agent))
+        for channel, sender, data in self._inbox.drain():
+            try:
+                message = codec.decode(data)
+            except DecodeError as exc:
+                self._drop(sender, exc.reason, exc.text)
+                continue
+            if message.sender != sender or message.kind != _KIND_OF.get(channel):
+                self._drop(sender, "mismatch", f"{message.kind} from {message.sender} on {channel}")
+                continue
+            self._apply(message)
+
+    def _drop(self, sender: str, reason: str, text: str) -> None:
+        self._inbox.count(f"dropped_{reason}")
+        level = logging.DEBUG if (sender, reason) in self._warned else logging.WARNING
+        self._warned.add((sender, reason))
+        log.log(
+            level, "%s: dropped a message from %r (%s): %s", self.agent_id, sender, reason, text
+        )
+
+    def _apply(self, message: codec.Message) -> None:
+        sender = message.sender
+        if message.kind == "trees":
+            with self._lock:
+                if message.seq <= self._tree_seq.get(sender, -1):
+                    duplicate = True
+                else:
+                    duplicate = False
+                    self._tree_seq[sender] = message.seq
+            if duplicate:  # e.g. a bundle both put and returned by our query
+                self._inbox.count("dropped_duplicate")
+                return
+            for offer in message.offers:
+                offer["sim_time"] = message.sim_time
+                if len(self._offers) >= MAX_PENDING_OFFERS:
+                    self._offers.popleft()
+                    self._inbox.count("dropped_unread")
+                self._offers.append(offer)
+        elif message.kind == "clock":
+            self._clocks[sender] = message.sim_time
+        elif message.kind == "pose":
+            self._poses[sender] = (message.sim_time, *message.pose)  # type: ignore[misc]
+        elif message.kind == "bye":
+            self._leave(sender)
+        self._inbox.count("decoded")
+
+    def _next_seq(self) -> int:
+        return next(self._seq)
+
+    def _put(self, channel: str, data: bytes) -> None:
+        if not self._closed:
+            self._publishers[channel].put(data)
+
+    # ------------------------------------------------------------------------------ the interface
+
+    def publish_trees(self, offers: list[dict[str, Any]], sim_time: float) -> None:
+        """Send ``offers`` as one bundle to every peer and keep it for late joiners' queries."""
+        if not offers:
+            return
+        data = codec.encode_trees(self.agent_id, self._next_seq(), sim_time, offers)
+        self._best = data
+        self._sim_time = sim_time
+        self._put("trees", data)
+
+    def take_trees(self) -> list[dict[str, Any]]:
+        """Offers received since the last call, oldest first; each has ``sender`` and ``sim_time``
+        (the sender's sim time when it published the bundle)."""
+        self._pump()
+        offers = list(self._offers)
+        self._offers.clear()
+        return offers
+
+    def publish_clock(self, sim_time: float) -> None:
+        self._sim_time = sim_time
+        self._put("clock", codec.encode_clock(self.agent_id, self._next_seq(), sim_time))
+
+    def peer_clocks(self) -> dict[str, float]:
+        """Last sim time heard from each live peer."""
+        self._pump()
+        with self._lock:
+            return {p: t for p, t in self._clocks.items() if p in self._alive}
+
+    def publish_pose(self, sim_time: float, x: float, y: float, yaw: float) -> None:
+        self._sim_time = sim_time
+        data = codec.encode_pose(self.agent_id, self._next_seq(), sim_time, x, y, yaw)
+        self._put("pose", data)
+
+    def peer_poses(self) -> dict[str, tuple[float, float, float, float]]:
+        """Last ``(sim_time, x, y, yaw)`` of each live peer."""
+        self._pump()
+        with self._lock:
+            return {p: pose for p, pose in self._poses.items() if p in self._alive}
+
+    def peers(self) -> set[str]:
+        """Ids of the peers alive now (not this agent)."""
+        self._pump()
+        with self._lock:
+            return set(self._alive)
+
+    def take_events(self) -> list[tuple[str, str]]:
+        """Membership events since the last call, oldest first: ``("joined"|"left", agent_id)``."""
+        self._pump()
+        with self._lock:
+            events = list(self._events)
+            self._events.clear()
+        return events
+
+    def counters(self) -> dict[str, int]:
+        """Inbound counters: received, decoded, dropped_<reason>, query_errors."""
+        self._pump()
+        counts = {"received": 0, "decoded": 0}
+        counts.update(self._inbox.counters())
+        return counts
+
+    def close(self) -> None:
+        """Say goodbye (so peers drop us at once) and release the session. Idempotent."""
+        if self._closed:
+            return
+        try:
+            data = codec.encode_bye(self.agent_id, self._next_seq(), self._sim_time)
+            self._session.put(self.keys.bye, data, congestion_control=zenoh.CongestionControl.BLOCK)
+        finally:
+            self._closed = True
+            self._session.close()
+
+    def __enter__(self) -> Mesh:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

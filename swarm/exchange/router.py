@@ -1,0 +1,60 @@
+"""``swarm router``: a zenoh router (a Python session in router mode) that clients connect to.
+
+zenohd is not in the pip wheel; a session opened with ``mode = "router"`` routes for its clients
+and peers. Runs until SIGINT or SIGTERM.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+
+import zenoh
+
+DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+
+
+def router_config(listen: Sequence[str] = (), config_file: str | None = None) -> zenoh.Config:
+    """Router mode; ``listen`` endpoints (default ``tcp/127.0.0.1:7447`` without a file).
+
+    With ``config_file`` (a zenoh json5 file) that file is the base and only the mode and the
+    given ``listen`` endpoints are set over it; without, multicast scouting is off.
+    """
+    if config_file is not None:
+        conf = zenoh.Config.from_file(config_file)
+    else:
+        conf = zenoh.Config()
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        listen = list(listen) or [DEFAULT_LISTEN]
+    conf.insert_json5("mode", '"router"')
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    return conf
+
+
+def run_router(
+    listen: Sequence[str] = (),
+    config_file: str | None = None,
+    stop: threading.Event | None = None,
+) -> int:
+    """Run a router until SIGINT/SIGTERM (or ``stop`` is set); prints one ready line."""
+    stop = stop or threading.Event()
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda *_: stop.set())
+    conf = router_config(listen, config_file)
+    endpoints = " ".join(json.loads(conf.get_json("listen/endpoints") or "null") or ["(defaults)"])
+    try:
+        with zenoh.open(conf) as session:
+            print(f"swarm router {session.info.zid()} listening on {endpoints}", flush=True)
+            while not stop.wait(0.2):
+                pass
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    print("swarm router stopped", file=sys.stderr, flush=True)
+    return 0

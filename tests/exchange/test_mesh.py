@@ -1,0 +1,181 @@
+"""The mesh between real processes on 127.0.0.1: exchange, membership, late joiners, isolation,
+hostile input, and client mode through `swarm router`."""
+
+from __future__ import annotations
+
+import inspect
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from swarm.agent.gossip import Gossip
+from swarm.exchange.config import MeshConfig, free_ports, local_endpoints
+from swarm.exchange.mesh import Mesh
+from swarm.exchange.testing import random_offers
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def ready(proc):
+    return proc.events("ready")
+
+
+def origins_seen(proc) -> set[str]:
+    return {e["origin"] for e in proc.events("tree")}
+
+
+def joined(proc) -> set[str]:
+    return {e["id"] for e in proc.events("joined")}
+
+
+def start_agents(spawn, ids, swarm="test", **options):
+    plan = local_endpoints(len(ids))
+    return [
+        spawn("agent", id=agent, swarm=swarm, listen=p.listen, connect=p.connect, **options)
+        for agent, p in zip(ids, plan, strict=True)
+    ]
+
+
+def test_three_processes_exchange_bundles_and_membership(spawn):
+    ids = ["a", "b", "c"]
+    procs = start_agents(spawn, ids)
+    for proc, me in zip(procs, ids, strict=True):
+        others = set(ids) - {me}
+        proc.wait_for(lambda p, o=others: o <= origins_seen(p), 20, f"{me} to get {others}' trees")
+        proc.wait_for(lambda p, o=others: o <= joined(p), 5, f"{me} to see {others} join")
+        assert me not in origins_seen(proc)
+    for proc in procs:
+        proc.signal(signal.SIGTERM)
+    for proc in procs:
+        final = proc.wait_for(lambda p: p.events("counters"), 10, "counters")[0]
+        assert final["decoded"] > 0 and final.get("dropped_malformed", 0) == 0, final
+
+
+def test_sigkilled_peer_is_left_within_a_second_and_its_clock_stops_counting(spawn):
+    a, b = start_agents(spawn, ["a", "b"])
+    for proc, other in ((a, "b"), (b, "a")):
+        proc.wait_for(lambda p, o=other: o in joined(p), 20, f"{other} to join")
+    b.signal(signal.SIGKILL)
+    killed = time.monotonic()
+    left = a.wait_for(lambda p: [e for e in p.events("left") if e["id"] == "b"], 5, "b to leave")
+    assert left[0]["t"] - killed < 1.0
+    a.signal(signal.SIGTERM)
+    final = a.wait_for(lambda p: p.events("counters"), 10, "counters")[0]
+    assert final["peers"] == [] and final["clocks"] == {}
+
+
+def test_late_joiner_gets_the_best_bundles_through_the_queryable(spawn):
+    plan = local_endpoints(3)
+    early = [
+        spawn("agent", id=i, listen=p.listen, connect=p.connect, every=0)  # publish once only
+        for i, p in zip(["a", "b"], plan[:2], strict=True)
+    ]
+    for proc, other in ((early[0], "b"), (early[1], "a")):
+        proc.wait_for(lambda p, o=other: o in joined(p), 20, f"{other} to join")
+    time.sleep(0.5)  # both have published their one bundle by now, long before c exists
+    late = spawn("agent", id="c", listen=plan[2].listen, connect=plan[2].connect, every=0)
+    late.wait_for(ready, 20, "c ready")
+    ready_at = late.events("ready")
+    got = late.wait_for(lambda p: {"a", "b"} <= origins_seen(p) and p.events("tree"), 5, "trees")
+    assert ready_at and got
+    # it was caught up at once: within a second of its session being ready
+    assert max(e["t"] for e in late.events("tree")) - late.events("joined")[0]["t"] < 1.0
+
+
+def test_two_swarms_on_one_network_never_mix(spawn):
+    plan = local_endpoints(4)  # all four are connected to each other
+    names = [("red", "a"), ("red", "b"), ("blue", "a"), ("blue", "c")]
+    procs = [
+        spawn("agent", swarm=s, id=i, listen=p.listen, connect=p.connect)
+        for (s, i), p in zip(names, plan, strict=True)
+    ]
+    red_a, red_b, blue_a, blue_c = procs
+    red_a.wait_for(lambda p: "b" in origins_seen(p), 20, "red a to hear red b")
+    blue_a.wait_for(lambda p: "c" in origins_seen(p), 20, "blue a to hear blue c")
+    red_b.wait_for(lambda p: "a" in origins_seen(p), 20, "red b to hear red a")
+    time.sleep(1.0)
+    assert origins_seen(red_a) == {"b"} and joined(red_a) == {"b"}
+    assert origins_seen(red_b) == {"a"} and joined(red_b) == {"a"}
+    assert origins_seen(blue_a) == {"c"} and joined(blue_a) == {"c"}
+    assert "b" not in joined(blue_c) and "b" not in origins_seen(blue_c)
+
+
+def test_hostile_flood_neither_crashes_nor_stalls_a_receiver(spawn):
+    plan = local_endpoints(3)
+    victim = spawn("agent", id="v", listen=plan[0].listen, connect=plan[0].connect, every=0.1,
+                   rate=200)  # fmt: skip
+    good = spawn("agent", id="g", listen=plan[1].listen, connect=plan[1].connect, every=0.1)
+    victim.wait_for(lambda p: "g" in origins_seen(p), 20, "the good peer's trees")
+    hostile = spawn("flood", id="h", connect=[plan[0].listen], duration=3, count=30000, delay=0.3)
+    hostile.wait_for(ready, 20, "the flooder")
+    flooded = hostile.wait_for(lambda p: p.events("flooded"), 20, "the flood to end")
+    done = time.monotonic()
+    start = done - 3.5
+    during = [e for e in victim.events("tree") if e["sender"] == "g" and start < e["t"] < done]
+    assert flooded[0]["sent"] > 1000
+    assert len(during) >= 3, f"the good peer's bundles stalled during the flood: {len(during)}"
+    time.sleep(0.5)
+    assert victim.popen.poll() is None and good.popen.poll() is None
+    victim.signal(signal.SIGTERM)
+    final = victim.wait_for(lambda p: p.events("counters"), 15, "victim counters")[0]
+    assert final["peers"] == ["g"]  # the flood's lying goodbyes removed nobody real
+    dropped = {k: v for k, v in final.items() if k.startswith("dropped_")}
+    assert dropped.get("dropped_malformed", 0) > 0 and dropped.get("dropped_mismatch", 0) > 0
+    assert dropped.get("dropped_too_large", 0) > 0 and dropped.get("dropped_rate", 0) > 0, final
+
+
+def test_client_meshes_exchange_through_swarm_router(spawn):
+    (port,) = free_ports(1)
+    router = spawn.router(port)
+    router.wait_for(lambda p: any("listening" in str(x) for x in p.lines), 20, "router ready")
+    endpoint = f"tcp/127.0.0.1:{port}"
+    a = spawn("agent", id="a", mode="client", connect=endpoint)
+    b = spawn("agent", id="b", mode="client", connect=endpoint)
+    a.wait_for(lambda p: "b" in origins_seen(p), 20, "a to get b's trees via the router")
+    b.wait_for(lambda p: "a" in origins_seen(p), 20, "b to get a's trees via the router")
+    assert router.stop() == 0  # SIGTERM ends it cleanly
+
+
+# ------------------------------------------------------------------------------------ in-process
+
+
+def test_mesh_satisfies_the_gossip_protocol():
+    members = [n for n, v in vars(Gossip).items() if callable(v) and not n.startswith("_")]
+    assert members and "agent_id" in Gossip.__annotations__
+    for name in members:
+        mine = inspect.signature(getattr(Mesh, name))
+        theirs = inspect.signature(getattr(Gossip, name))
+        assert list(mine.parameters) == list(theirs.parameters), name
+    with Mesh(MeshConfig(swarm_id="conformance", agent_id="solo")) as mesh:
+        gossip: Gossip = mesh
+        offers = random_offers(np.random.default_rng(0), n_trees=2, n_nodes=5)
+        gossip.publish_trees(offers, 1.0)
+        gossip.publish_clock(1.0)
+        gossip.publish_pose(1.0, 0.0, 0.0, 0.0)
+        assert gossip.take_trees() == [] and gossip.peer_clocks() == {} and gossip.peers() == set()
+        assert gossip.counters()["received"] == 0 and mesh.take_events() == []
+        assert mesh.peer_poses() == {} and gossip.agent_id == "solo"
+    mesh.close()  # idempotent
+
+
+def test_two_meshes_in_one_process_see_each_other_and_goodbye_removes_at_once():
+    plan = local_endpoints(2)
+    configs = [MeshConfig(swarm_id="inproc", agent_id=i, listen=[p.listen], connect=p.connect)
+               for i, p in zip("ab", plan, strict=True)]  # fmt: skip
+    with Mesh(configs[0]) as a:
+        b = Mesh(configs[1])
+        deadline = time.monotonic() + 10
+        while "b" not in a.peers() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        b.publish_pose(2.0, 1.0, 2.0, 0.5)
+        b.publish_clock(2.0)
+        while "b" not in a.peer_poses() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert a.peer_poses()["b"] == (2.0, 1.0, 2.0, 0.5) and a.peer_clocks() == {"b": 2.0}
+        assert a.take_events() == [("joined", "b")]
+        b.close()
+        while "b" in a.peers() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert a.take_events() == [("left", "b")] and a.peer_clocks() == {}
