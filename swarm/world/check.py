@@ -133,3 +133,69 @@ def stump_accuracy(X: np.ndarray, y: np.ndarray, X_test: np.ndarray, y_test: np.
                 best, best_rule = acc, (f, t, cl, cr)
     f, t, cl, cr = best_rule
     return float(np.mean(np.where(X_test[:, f] <= t, cl, cr) == y_test))
+
+
+# ---------------------------------------------------------------- does knowing Kp pay off?
+
+_MOVES = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)]
+
+
+def time_to_goal(m: Map, kp: np.ndarray, goal: tuple[int, int], speed: float = 1.0) -> np.ndarray:
+    """Least crossing time (s) from every traversable cell to ``goal`` over 8-connected moves, when
+    ground of passability ``kp`` is crossed at ``kp * speed`` (inf where unreachable)."""
+    rows, cols = m.shape
+    ok = m.traversable
+    slow = np.where(ok, 1.0 / np.maximum(kp, 1e-9), np.inf) * m.cell_size / speed
+    t = np.full((rows, cols), np.inf)
+    t[goal] = 0.0
+    pad = np.full((rows + 2, cols + 2), np.inf)
+    spad = np.full((rows + 2, cols + 2), np.inf)
+    spad[1:-1, 1:-1] = slow
+    while True:
+        pad[1:-1, 1:-1] = t
+        new = t.copy()
+        for dr, dc in _MOVES:
+            nb = pad[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
+            nslow = spad[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
+            new = np.minimum(new, nb + np.hypot(dr, dc) * 0.5 * (slow + nslow))
+        new[~ok] = np.inf
+        if np.array_equal(new, t):
+            return t
+        t = new
+
+
+def _descend(field: np.ndarray, start: tuple[int, int]) -> list[tuple[int, int]]:
+    """Cells of the steepest descent of ``field`` from ``start`` to its zero."""
+    path, cell = [start], start
+    rows, cols = field.shape
+    while field[cell] > 0:
+        r, c = cell
+        nbs = [(r + dr, c + dc) for dr, dc in _MOVES if 0 <= r + dr < rows and 0 <= c + dc < cols]
+        cell = min(nbs, key=lambda rc: field[rc])
+        path.append(cell)
+    return path
+
+
+def _path_time(m: Map, path: list[tuple[int, int]]) -> float:
+    cells = np.array(path)
+    kp = m.kp[cells[:, 0], cells[:, 1]]
+    step = np.hypot(*np.diff(cells, axis=0).T) * m.cell_size
+    return float(np.sum(step * 0.5 * (1 / kp[:-1] + 1 / kp[1:])))
+
+
+def knowledge_payoff(m: Map) -> tuple[float, float]:
+    """Total time (s at 1 m/s) for all robots to visit their goals, (blind, oracle).
+
+    Oracle plans on the true Kp; blind plans as if all ground were Kp 1 (knowing only the walls,
+    which is generous to it) and pays the true crossing times of the path it chose.
+    """
+    blind = oracle = 0.0
+    flat = np.ones(m.shape)
+    for start, goals in zip(m.starts, m.goals, strict=True):
+        cell = tuple(int(v) for v in m.cell_of(np.array(start[:2])))
+        for g in goals:
+            gc = tuple(int(v) for v in m.cell_of(np.array(g)))
+            oracle += float(time_to_goal(m, m.kp, gc)[cell])
+            blind += _path_time(m, _descend(time_to_goal(m, flat, gc), cell))
+            cell = gc
+    return blind, oracle

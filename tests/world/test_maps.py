@@ -86,3 +86,11 @@ def test_map_arrays_read_only():
     m = load_map("bands")
     with pytest.raises(ValueError):
         m.kp[1, 1] = 0.0
+
+
+@pytest.mark.parametrize("name", MAP_NAMES)
+def test_knowing_kp_pays_off(name):
+    from swarm.world.check import knowledge_payoff
+
+    blind, oracle = knowledge_payoff(load_map(name))
+    assert blind > 1.5 * oracle, (blind, oracle)
