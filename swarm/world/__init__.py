@@ -10,6 +10,7 @@ from swarm.world.terrain import FEATURE_NAMES, KP_CLASSES, TERRAIN_TYPES
 from swarm.world.world import (
     CONTROL_PERIOD,
     MAX_WHEEL_SPEED,
+    ROBOT_RADIUS,
     WHEEL_BASE,
     WHEEL_RADIUS,
     Observation,
@@ -23,6 +24,7 @@ __all__ = [
     "KP_CLASSES",
     "MAP_NAMES",
     "MAX_WHEEL_SPEED",
+    "ROBOT_RADIUS",
     "TERRAIN_TYPES",
     "WHEEL_BASE",
     "WHEEL_RADIUS",

@@ -29,6 +29,8 @@ WHEEL_RADIUS = 0.08
 """Wheel radius (m)."""
 WHEEL_BASE = 0.30
 """Distance (m) between the two wheels' contact points."""
+ROBOT_RADIUS = 0.2
+"""Radius (m) of the circle around the robot's centre that holds its chassis and wheels."""
 MAX_WHEEL_SPEED = 1.0
 """Largest wheel surface speed (m/s) a command may ask; larger commands are clipped to it."""
 TIMESTEP = 0.002
@@ -135,6 +137,7 @@ class World:
     control_period = CONTROL_PERIOD
     wheel_radius = WHEEL_RADIUS
     wheel_base = WHEEL_BASE
+    robot_radius = ROBOT_RADIUS
     max_wheel_speed = MAX_WHEEL_SPEED
 
     def __init__(self, map: Map, start: int | tuple[float, float, float] = 0, seed: int = 0):

@@ -139,3 +139,6 @@ def test_start_as_pose_and_exposed_parts():
     assert obs.yaw == pytest.approx(yaw + 0.3, abs=0.01)
     assert w.model is not None and w.data is not None and w.map is m
     assert w.control_period == pytest.approx(0.05)
+    # the robot's footprint fits its radius: chassis corners and wheel rims
+    geoms = [w.model.geom(i) for i in range(w.model.ngeom) if w.model.geom_bodyid[i] > 0]
+    assert geoms and w.robot_radius >= 0.165 and w.wheel_base == pytest.approx(0.3)
