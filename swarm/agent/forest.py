@@ -42,6 +42,8 @@ from swarm.agent.tree import Tree, check_label, check_matrix, encode_labels
 
 __all__ = ["EvolutionaryForest", "Member"]
 
+_CHUNK = 64  # rows of a batch learned together (OOB scores use the trees as of its start)
+
 
 @dataclass
 class Member:
@@ -129,7 +131,7 @@ class EvolutionaryForest:
         fitness_init: float = 0.5,
         recombination_period: int = 200,
         n_parents: int = 2,
-        mutation_period: int = 4,
+        mutation_period: int = 8,
         max_nodes: int = 127,
         max_depth: int = 16,
         min_samples_leaf: int = 2,
@@ -352,8 +354,9 @@ class EvolutionaryForest:
         """Learn a batch: ``X`` (n, n_features) array, ``y`` n labels (see the module docstring)."""
         X, names = self._columns(X)
         yi = self._encode_y(y, X.shape[0])
-        if X.shape[0]:
-            self._learn(self._to_global(X, names, learn=True), yi)
+        Xg = self._to_global(X, names, learn=True)
+        for start in range(0, X.shape[0], _CHUNK):  # long batches learn as a few shorter ones
+            self._learn(Xg[start : start + _CHUNK], yi[start : start + _CHUNK])
         return self
 
     def _learn(self, Xg: np.ndarray, yi: np.ndarray) -> None:
@@ -390,8 +393,14 @@ class EvolutionaryForest:
         self._n_seen += n
         # 5. directed mutation
         for i in np.flatnonzero(self._since_mut >= self.mutation_period):
-            self._since_mut[i] = 0
-            if self._mutate(i):
+            steps = int(self._since_mut[i] // self.mutation_period)
+            self._since_mut[i] %= self.mutation_period
+            changed = False
+            for _ in range(steps):
+                if not self._mutate(i):
+                    break
+                changed = True
+            if changed:
                 self._refresh(i)
         # 4. recombination
         period = self.recombination_period
@@ -457,7 +466,9 @@ class EvolutionaryForest:
             while tree.n_nodes > budget and tree.prune():
                 pass
             return True
-        if tree.n_nodes + 2 <= budget and self._res_n[i] >= 2 * self.min_samples_leaf:
+        # grow only with a split's worth of slack, so that a budget jittering with fitness does
+        # not make a tree grow and prune in turn
+        if tree.n_nodes + 4 <= budget and self._res_n[i] >= 2 * self.min_samples_leaf:
             X, y = self._local_samples(i)
             return tree._grow(
                 X, y, max_depth=self.max_depth, min_samples_leaf=self.min_samples_leaf

@@ -33,10 +33,9 @@ def entropy(counts: np.ndarray) -> np.ndarray:
     """Shannon entropy in bits of class-count rows (last axis); 0 for an empty row."""
     counts = np.asarray(counts, dtype=np.float64)
     n = counts.sum(axis=-1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        c_log_c = np.where(counts > 0, counts * np.log2(np.where(counts > 0, counts, 1.0)), 0.0)
-        h = np.log2(np.where(n > 0, n, 1.0)) - c_log_c.sum(axis=-1) / np.where(n > 0, n, 1.0)
-    return np.maximum(h, 0.0)
+    n_safe = n + (n == 0)
+    c_log_c = (counts * np.log2(counts + (counts == 0))).sum(axis=-1)
+    return np.maximum(np.log2(n_safe) - c_log_c / n_safe, 0.0)
 
 
 def information_gain(parent: np.ndarray, left: np.ndarray, right: np.ndarray) -> np.ndarray:
@@ -185,15 +184,8 @@ class Tree:
         return float(self._counts[0].sum()) if self.classes else 0.0
 
     def _live_mask(self) -> np.ndarray:
-        live = np.zeros(self._n, dtype=bool)
-        live[0] = True
-        frontier = np.array([0])
-        while frontier.size:
-            kids = np.concatenate([self._left[frontier], self._right[frontier]])
-            kids = kids[kids >= 0]
-            live[kids] = True
-            frontier = kids
-        return live
+        # slots orphaned by prune are marked feature == -2 until the next compaction
+        return self._feature[: self._n] != -2
 
     def leaves(self) -> np.ndarray:
         """Indices of the live leaves."""
@@ -359,56 +351,71 @@ class Tree:
         cand = np.zeros(self._n, dtype=bool)
         cand[candidates] = True
         rows = np.flatnonzero(cand[leaf_of])
-        best: dict[int, tuple[float, int, float, np.ndarray, np.ndarray]] = {}
         if rows.size < 2:
-            return best
+            return {}
         n_total = float(X.shape[0])
         lf = leaf_of[rows]
         yr = yi[rows]
         onehot = np.zeros((rows.size, n_cls))
         onehot[np.arange(rows.size), yr] = 1.0
+        best_w = np.full(self._n, -np.inf)
+        best_j = np.zeros(self._n, dtype=np.int64)
+        best_thr = np.zeros(self._n)
+        best_lc = np.zeros((self._n, n_cls))
+        best_rc = np.zeros((self._n, n_cls))
         for j in range(X.shape[1]):
             v = X[rows, j]
             order = np.lexsort((v, lf))
-            ls, vs, oh = lf[order], v[order], onehot[order]
-            cum = np.cumsum(oh, axis=0)
-            starts = np.flatnonzero(np.r_[True, ls[1:] != ls[:-1]])
-            ends = np.r_[starts[1:], ls.size]
-            group = np.repeat(np.arange(starts.size), ends - starts)
-            base = np.where(starts[:, None] > 0, cum[np.maximum(starts - 1, 0)], 0.0)
-            base[0] = 0.0
-            total = cum[ends - 1] - base
-            left = cum[:-1] - base[group[:-1]]
-            right = total[group[:-1]] - left
+            ls, vs = lf[order], v[order]
+            cum = np.cumsum(onehot[order], axis=0)
+            new_group = np.r_[True, ls[1:] != ls[:-1]]
+            starts = np.flatnonzero(new_group)
+            group = np.cumsum(new_group) - 1
+            base = np.zeros((starts.size, n_cls))
+            base[1:] = cum[starts[1:] - 1]
+            total = np.empty_like(base)
+            total[:-1] = base[1:]
+            total[-1] = cum[-1]
+            total -= base
+            g = group[:-1]
+            left = cum[:-1] - base[g]
+            right = total[g] - left
             nl = left.sum(axis=1)
             nr = right.sum(axis=1)
-            same = ls[1:] == ls[:-1]
-            nxt = vs[1:]
-            cur = vs[:-1]
+            cur, nxt = vs[:-1], vs[1:]
             finite_cur = ~np.isnan(cur)
             distinct = (cur < nxt) | (np.isnan(nxt) & finite_cur)
-            ok = same & distinct & finite_cur & (nl >= min_samples_leaf) & (nr >= min_samples_leaf)
-            if not ok.any():
-                continue
+            ok = ~new_group[1:] & distinct & finite_cur
+            ok &= (nl >= min_samples_leaf) & (nr >= min_samples_leaf)
             idx = np.flatnonzero(ok)
-            parent = total[group[idx]]
+            if not idx.size:
+                continue
+            gi = g[idx]
+            parent = total[gi]
             gain = information_gain(parent, left[idx], right[idx])
-            weighted = gain * parent.sum(axis=1) / n_total
-            # best candidate per group: sort by (group, -weighted) and take first of each group
-            g = group[idx]
-            pick = np.lexsort((-weighted, g))
-            first = pick[np.r_[True, g[pick][1:] != g[pick][:-1]]]
-            for p in first:
-                leaf = int(ls[starts[g[p]]])
-                w = float(weighted[p])
-                if leaf in best and best[leaf][0] >= w:
-                    continue
-                i = idx[p]
-                thr = float(vs[i]) if np.isnan(vs[i + 1]) else float((vs[i] + vs[i + 1]) / 2.0)
-                if not thr < vs[i + 1]:  # midpoint rounded up to the next value
-                    thr = float(vs[i])
-                best[leaf] = (w, j, thr, left[i].copy(), right[i].copy())
-        return best
+            weighted = gain * (nl[idx] + nr[idx]) / n_total
+            pick = np.lexsort((-weighted, gi))  # best per group first
+            first = pick[np.r_[True, gi[pick][1:] != gi[pick][:-1]]]
+            i = idx[first]
+            leaves = ls[i]
+            w = weighted[first]
+            better = w > best_w[leaves]
+            if not better.any():
+                continue
+            i, leaves, w = i[better], leaves[better], w[better]
+            lo, hi = vs[i], vs[i + 1]
+            thr = np.where(np.isnan(hi), lo, (lo + hi) / 2.0)
+            thr = np.where(thr < hi, thr, lo)  # the midpoint must stay below the next value
+            best_w[leaves] = w
+            best_j[leaves] = j
+            best_thr[leaves] = thr
+            best_lc[leaves] = left[i]
+            best_rc[leaves] = right[i]
+        found = np.flatnonzero(np.isfinite(best_w))
+        return {
+            int(k): (float(best_w[k]), int(best_j[k]), float(best_thr[k]), best_lc[k], best_rc[k])
+            for k in found
+        }
 
     def _grow(
         self,
@@ -495,6 +502,7 @@ class Tree:
         ]
         gains = self.node_gains()[twigs]
         node = int(twigs[np.lexsort((-twigs, gains))[0]])  # least gain; ties: newest node
+        self._feature[self._left[node]] = self._feature[self._right[node]] = -2
         self._feature[node] = -1
         self._threshold[node] = 0.0
         self._left[node] = self._right[node] = -1

@@ -1,0 +1,255 @@
+"""EvolutionaryForest: the paper's six steps, exchange, checkpoints, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swarm.agent.forest import EvolutionaryForest, Member
+from swarm.agent.tree import Tree, TreeFormatError
+
+
+def stream(seed: int, n: int, flip: bool = False):
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(-1, 1, size=(n, 3))
+    y = (X[:, 0] + 0.3 * X[:, 1] > 0).astype(int)
+    return X, (1 - y if flip else y)
+
+
+def tree_prediction(forest: EvolutionaryForest, i: int, x: np.ndarray):
+    """What tree i predicts for one global-column row (None for an empty leaf)."""
+    tree = forest._trees[i]
+    if not tree.classes or not tree.features:
+        return None
+    cols = [forest._fidx[f] for f in tree.features]
+    leaf = tree.apply(x[None, cols])[0]
+    c = tree.counts[leaf]
+    return tree.classes[int(c.argmax())] if c.sum() > 0 else None
+
+
+def test_oob_fitness_update_by_hand():
+    X, y = stream(0, 200)
+    f = EvolutionaryForest(seed=1, n_trees=5, k=2, fitness_rate=0.1)
+    f.learn_many(X[:150], y[:150])
+    x, label = X[150], int(y[150])
+    before = f._fitness.copy()
+    n_before = f._res_n.copy()
+    age_before = f._age.copy()
+    preds = [tree_prediction(f, i, x) for i in range(5)]
+    f.learn_one({str(j): float(v) for j, v in enumerate(x)}, label)
+    inbag = f._res_n > n_before  # reservoirs are not full yet: the receivers grew
+    assert inbag.sum() == 2
+    assert (f._age == age_before + 1).all()
+    a = 0.1
+    for i in range(5):
+        if inbag[i]:
+            assert f._fitness[i] == before[i]  # in-bag: not scored
+        else:
+            expected = a * float(preds[i] == label) + (1 - a) * before[i]
+            assert f._fitness[i] == pytest.approx(expected)
+
+
+def test_each_sample_goes_to_k_trees():
+    f = EvolutionaryForest(seed=2, n_trees=6, k=2, reservoir_size=100)
+    X, y = stream(1, 30)
+    f.learn_many(X, y)
+    assert f._res_n.sum() == 30 * 2
+    # the path counts of the roots count each sample once per receiving tree
+    assert sum(t.counts[0].sum() for t in f._trees) == 30 * 2
+
+
+def test_recombination_takes_the_union():
+    f = EvolutionaryForest(
+        seed=3, n_trees=4, k=1, reservoir_size=200, recombination_period=10**9, feature_fraction=0.4
+    )
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(40, 5))
+    y = rng.integers(0, 3, size=40)
+    f.learn_many(X, y)
+    f._fitness[:] = [0.9, 0.8, 0.3, 0.1]
+    parents = [f._trees[0], f._trees[1]]
+    res = [f._res_X[p, : f._res_n[p]].copy() for p in (0, 1)]
+    f._recombine()
+    child = f._trees[3]  # the weakest left, the child took its place
+    assert f._origin[3] == "self" and f._age[3] == 0
+    assert f._fitness[3] == pytest.approx(0.85)
+    union_f = set(parents[0].features) | set(parents[1].features)
+    assert set(child.features) == union_f
+    assert set(child.classes) == set(parents[0].classes) | set(parents[1].classes)
+    n = f._res_n[3]
+    assert n == len(res[0]) + len(res[1])
+    np.testing.assert_array_equal(f._res_X[3, :n], np.vstack(res))
+    assert child.counts[0].sum() == n
+
+
+def test_mutation_keeps_each_tree_within_budget():
+    budgets = []
+
+    class Checked(EvolutionaryForest):
+        def _mutate(self, i):
+            changed = super()._mutate(i)
+            budgets.append((self._trees[i].n_nodes, self._budget(float(self._fitness[i]))))
+            return changed
+
+    f = Checked(seed=4, n_trees=8, k=3, max_nodes=31)
+    X, y = stream(2, 1500)
+    f.learn_many(X, y)
+    assert budgets
+    assert all(n <= b for n, b in budgets)
+    assert max(n for n, _ in budgets) > 3  # trees did grow
+    # a tree whose fitness collapses is pruned down to its budget
+    f._fitness[0] = 0.1
+    f._since_mut[0] = f.mutation_period
+    Checked._mutate(f, 0)
+    assert f._trees[0].n_nodes <= f._budget(0.1)
+
+
+def test_memory_is_bounded():
+    f = EvolutionaryForest(seed=5, n_trees=6, k=2, reservoir_size=50, max_nodes=15)
+    X, y = stream(3, 3000)
+    f.learn_many(X, y)
+    assert f._res_X.shape == (6, 50, 3)
+    assert all(t._n <= 2 * 15 + 4 for t in f._trees)
+    assert f._buf_X.shape[0] == f.buffer_size
+
+
+def trained(seed: int, n: int, **kw) -> EvolutionaryForest:
+    X, y = stream(seed, n)
+    return EvolutionaryForest(seed=seed, **kw).learn_many(X, y)
+
+
+def test_adopted_good_tree_survives_and_helps():
+    sender = trained(10, 3000)
+    good = sender.fittest(1)[0]
+    assert isinstance(good, Member) and good.origin == "self"
+    X_test, y_test = stream(99, 2000)
+    receiver = trained(11, 12)
+    without = (receiver.predict_many(X_test) == y_test).mean()
+    assert receiver.adopt(good.tree, origin="robot-a", fitness=good.fitness)
+    with_tree = (receiver.predict_many(X_test) == y_test).mean()
+    assert with_tree > without + 0.05
+    X, y = stream(12, 400)
+    for x, label in zip(X, y, strict=True):
+        receiver.learn_one({str(j): v for j, v in enumerate(x)}, int(label))
+    assert "robot-a" in [s["origin"] for s in receiver.stats()]
+
+
+def test_adopted_inverted_tree_dies_out():
+    sender = trained(20, 3000)
+    d = sender.fittest(1)[0].tree.to_dict()
+    d["counts"] = d["counts"][:, ::-1].copy()  # the same tree with its labels swapped
+    hostile = Tree.from_dict(d)
+    # with recent samples to score it, it is refused at the door
+    receiver = trained(21, 300)
+    assert not receiver.adopt(hostile, origin="evil", fitness=1.0)
+    # without any (no buffer), it gets in on a capped claim and is culled soon after
+    blind = trained(22, 300, buffer_size=0)
+    blind._fitness[0] = 0.0  # make room at the bottom for it
+    assert blind.adopt(hostile, origin="evil", fitness=1.0)
+    X, y = stream(23, 1000)
+    for start in range(0, 1000, 10):
+        blind.learn_many(X[start : start + 10], y[start : start + 10])
+        if "evil" not in [s["origin"] for s in blind.stats()]:
+            break
+    else:
+        pytest.fail("the hostile tree survived 1000 samples")
+    assert start < 600
+
+
+def test_adopt_accepts_plain_data_and_rejects_malformed():
+    sender = trained(30, 500)
+    receiver = trained(31, 50)
+    receiver.adopt(sender.fittest(1)[0].tree.to_dict(), origin="b")
+    with pytest.raises(TreeFormatError):
+        receiver.adopt({"features": []}, origin="b")
+
+
+def test_state_dict_round_trip_continues_identically():
+    f = trained(40, 700)
+    state = f.state_dict()
+
+    def plain(v):
+        if isinstance(v, dict):
+            return all(isinstance(k, str) and plain(x) for k, x in v.items())
+        if isinstance(v, list):
+            return all(plain(x) for x in v)
+        return v is None or isinstance(v, int | float | str | np.ndarray)
+
+    assert plain(state)
+    g = EvolutionaryForest.from_state(state)
+    X, y = stream(41, 600)
+    np.testing.assert_array_equal(g.predict_proba_many(X), f.predict_proba_many(X))
+    for start in range(0, 600, 50):
+        f.learn_many(X[start : start + 50], y[start : start + 50])
+        g.learn_many(X[start : start + 50], y[start : start + 50])
+    x = {"0": 0.1, "1": -0.2, "2": 0.3}
+    f.learn_one(x, 1)
+    g.learn_one(x, 1)
+    np.testing.assert_array_equal(g.predict_proba_many(X), f.predict_proba_many(X))
+    np.testing.assert_array_equal(g._fitness, f._fitness)
+
+
+def test_dict_interface_labels_and_features():
+    f = EvolutionaryForest(seed=0)
+    assert f.predict_one({"a": 1.0}) is None
+    assert f.predict_proba_one({"a": 1.0}) == {}
+    assert f.predict_many(np.zeros((2, 1))).tolist() == [None, None]
+    assert f.predict_proba_many(np.zeros((2, 1))).shape == (2, 0)
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        v = float(rng.uniform())
+        x = {"a": v} if rng.uniform() < 0.5 else {"a": v, "b": float(rng.uniform())}
+        f.learn_one(x, "go" if v > 0.5 else "stop")
+    assert f.classes_ == ["stop", "go"] or f.classes_ == ["go", "stop"]
+    assert f.features_ == ["a", "b"]
+    p = f.predict_proba_one({"a": 0.9})
+    assert set(p) == {"go", "stop"} and sum(p.values()) == pytest.approx(1.0)
+    assert f.predict_one({"a": 0.9, "unknown": 3.0}) == "go"
+    f.learn_one({"c": 1.0}, 0.5)  # a new feature and a float label
+    assert f.features_[-1] == "c" and 0.5 in f.classes_
+
+
+def test_batch_columns_follow_feature_names():
+    X, y = stream(50, 800)
+    a = EvolutionaryForest(seed=1, feature_names=["u", "v", "w"]).learn_many(X, y)
+    assert a.features_ == ["u", "v", "w"]
+    # a tree learned in one forest works in another fed the same columns
+    b = EvolutionaryForest(seed=2, feature_names=["u", "v", "w"]).learn_many(X[:20], y[:20])
+    t = a.fittest(1)[0].tree
+    cols = [a.features_.index(f) for f in t.features]
+    X_test, y_test = stream(51, 500)
+    assert (t.predict(X_test[:, cols]) == y_test).mean() > 0.85
+    assert b.adopt(t, origin="a")
+    with pytest.raises(ValueError, match="columns"):
+        a.learn_many(np.zeros((2, 4)), [0, 1])
+
+
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda f: f.learn_one({"a": float("nan")}, 1),
+        lambda f: f.learn_one({"a": float("inf")}, 1),
+        lambda f: f.learn_one({"a": "x"}, 1),
+        lambda f: f.learn_one({"a": 1.0}, [1]),
+        lambda f: f.learn_one({"a": 1.0}, {"k": 1}),
+        lambda f: f.learn_one([1.0], 1),
+        lambda f: f.learn_many(np.array([[np.nan]]), [1]),
+        lambda f: f.learn_many(np.zeros((3, 2)), [1, 0]),
+        lambda f: f.learn_many(np.zeros(3), [1, 0, 1]),
+        lambda f: f.learn_many(np.zeros((2, 1)), [[1], [0]]),
+        lambda f: f.predict_many(np.array([[np.inf]])),
+        lambda f: f.predict_one({"a": float("nan")}),
+    ],
+)
+def test_bad_input_is_a_value_error(call):
+    with pytest.raises(ValueError):
+        call(EvolutionaryForest(seed=0))
+
+
+def test_hyperparameters_are_the_constructor():
+    f = EvolutionaryForest(seed=7, n_trees=10, k=3)
+    params = f.get_params()
+    assert params["n_trees"] == 10 and params["k"] == 3 and params["seed"] == 7
+    assert EvolutionaryForest(**params).get_params() == params
+    with pytest.raises(ValueError):
+        EvolutionaryForest(n_trees=4, k=4)
