@@ -1,9 +1,11 @@
-"""The `swarm` command: wires world, agent and exchange together; the logic lives in the packages."""
+"""The `swarm` command: wires world, agent and exchange together; the logic lives in packages."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+from pathlib import Path
 
 
 class CliError(Exception):
@@ -66,11 +68,168 @@ def _add_router_command(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(run=run)
 
 
+def _run_options() -> argparse.ArgumentParser:
+    """Options shared by every command that runs robots: config file and its common overrides."""
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--config", metavar="FILE", help="TOML config file ([agent], [forest], "
+                        "[launch] tables; flags override it)")
+    common.add_argument("--map", help="map name (see `swarm map list`) or random:SEED")
+    common.add_argument("--mode", help="blind, solo, exchange or oracle")
+    common.add_argument("--seed", type=int, help="seed of the run (robots derive their own)")
+    common.add_argument("--time-limit", type=float, help="sim seconds before a robot gives up")
+    common.add_argument("--quiet", action="store_true", help="no progress output")
+    return common
+
+
+def _sections(args: argparse.Namespace) -> dict:
+    """The config file's sections with this command line's flags applied."""
+    from swarm import config
+
+    try:
+        sections = config.load(args.config)
+        sections["agent"] = sections["agent"].replace(
+            map=args.map, mode=args.mode, seed=args.seed, time_limit=args.time_limit,
+            robot=getattr(args, "robot", None))
+        launch = {k: getattr(args, k, None) for k in ("robots", "swarm_id", "out", "rerun")}
+        sections["launch"] = sections["launch"].replace(**launch)
+    except config.ConfigError as exc:
+        raise CliError(str(exc)) from None
+    _check_map(sections["agent"].map)
+    return sections
+
+
+def _check_map(name: str):
+    from swarm.world.maps import UnknownMapError, load_map
+
+    try:
+        return load_map(name)
+    except UnknownMapError as exc:
+        raise CliError(str(exc)) from None
+
+
+def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
+    """`swarm agent`, `swarm launch`, `swarm demo`, `swarm config show`."""
+    common = _run_options()
+
+    agent = sub.add_parser("agent", parents=[common], help="run one robot (one process)")
+    agent.add_argument("--robot", type=int, help="robot index 0..7: its start and goals")
+    agent.add_argument("--swarm-id", default="local", help="swarm this robot belongs to")
+    agent.add_argument("--zenoh-mode", default="peer", choices=("peer", "client"))
+    agent.add_argument("--listen", default="", help="zenoh endpoints to listen on, comma-separated")
+    agent.add_argument("--connect", default="", help="zenoh endpoints to connect to, "
+                       "comma-separated")
+    agent.add_argument("--zenoh-config", metavar="FILE", help="a zenoh json5 config file")
+    agent.add_argument("--expect-peers", type=int, default=0,
+                       help="wait (up to a minute) for this many peers before starting")
+    agent.add_argument("--out", default="runs/latest", help="folder for record and checkpoint")
+    agent.add_argument("--rerun", default="", metavar="FILE.rrd", help="save telemetry here")
+    agent.add_argument("--recording-id", default="", help="rerun recording id (default: swarm id)")
+    agent.add_argument("--resume", action="store_true", help="start from the saved forest")
+    agent.set_defaults(run=_run_agent)
+
+    launch = sub.add_parser("launch", parents=[common], help="run N robots as processes here")
+    launch.add_argument("-n", "--robots", type=int, help="number of robots (default 3)")
+    launch.add_argument("--swarm-id", help="swarm id (default local)")
+    launch.add_argument("--out", help="folder for records, logs, checkpoints")
+    launch.add_argument("--rerun", metavar="FILE.rrd", help="save the merged recording here")
+    launch.add_argument("--resume", action="store_true", help="robots start from saved forests")
+    launch.set_defaults(run=_run_launch)
+
+    demo = sub.add_parser("demo", parents=[common],
+                          help="3 robots with exchange on the bands map, recording saved")
+    demo.set_defaults(run=_run_demo, robots=3, swarm_id=None, out="runs/demo",
+                      rerun="runs/demo/demo.rrd", resume=False)
+
+    cfg = sub.add_parser("config", help="show the effective configuration")
+    csub = cfg.add_subparsers(dest="config_command", required=True, metavar="CONFIG_COMMAND")
+    show = csub.add_parser("show", parents=[common], help="print the config as TOML")
+    show.set_defaults(run=_run_config_show)
+
+
+def _run_agent(args: argparse.Namespace) -> int:
+    from swarm.agent.loop import Agent, robot_seeds
+    from swarm.agent.telemetry import Recorder
+    from swarm.world.world import World
+
+    cfg = _sections(args)["agent"]
+    world_seed, _ = robot_seeds(cfg.seed, cfg.robot)
+    world = World(_check_map(cfg.map), start=cfg.robot, seed=world_seed)
+    agent_id = f"robot{cfg.robot}"
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    mesh = _mesh(args, agent_id) if cfg.mode == "exchange" else None
+    recorder = (Recorder(args.rerun, args.recording_id or args.swarm_id, agent_id)
+                if args.rerun else None)
+
+    def progress(line: dict) -> None:
+        if not args.quiet:
+            print(json.dumps(line), flush=True)
+
+    try:
+        record = Agent(cfg, world, gossip=mesh, recorder=recorder, out_dir=out,
+                       resume=args.resume, expect_peers=args.expect_peers,
+                       progress=progress).run()
+    finally:
+        if mesh is not None:
+            mesh.close()
+    progress({"robot": cfg.robot, "status": record.status, "goal_times": record.goal_times})
+    return 0
+
+
+def _mesh(args: argparse.Namespace, agent_id: str):
+    from swarm.exchange.config import MeshConfig
+    from swarm.exchange.mesh import Mesh
+
+    try:
+        config = MeshConfig(swarm_id=args.swarm_id, agent_id=agent_id, mode=args.zenoh_mode,
+                            listen=args.listen, connect=args.connect,
+                            config_file=args.zenoh_config)
+    except ValueError as exc:
+        raise CliError(f"mesh: {exc}") from None
+    return Mesh(config)
+
+
+def _run_launch(args: argparse.Namespace) -> int:
+    from swarm.launch import launch, summary_table
+
+    sections = _sections(args)
+    cfg, run = sections["agent"], sections["launch"]
+    agent_args = {"map": cfg.map, "mode": cfg.mode, "seed": cfg.seed,
+                  "time_limit": cfg.time_limit, "config": args.config, "resume": args.resume,
+                  "recording_id": f"{run.swarm_id}-{cfg.seed}"}
+    if not args.quiet:
+        print(f"launching {run.robots} robots on {cfg.map} in {cfg.mode} mode, seed {cfg.seed}; "
+              f"records in {run.out}", file=sys.stderr)
+    code, records = launch(run.robots, agent_args, Path(run.out), run.swarm_id, run.rerun,
+                           echo=not args.quiet)
+    print(summary_table(records))
+    if run.rerun:
+        print(f"recording saved: {run.rerun} (open it with `rerun {run.rerun}`)")
+    for r in records:
+        if r["status"] in ("crashed", "missing"):
+            print(f"robot{r['robot']} failed ({r['status']}, exit code {r.get('exit_code')}); "
+                  f"see {run.out}/robot{r['robot']}.log", file=sys.stderr)
+    return code
+
+
+def _run_demo(args: argparse.Namespace) -> int:
+    args.mode = args.mode or "exchange"
+    return _run_launch(args)
+
+
+def _run_config_show(args: argparse.Namespace) -> int:
+    from swarm import config
+
+    print(config.to_toml(_sections(args)), end="")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarm", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_map_commands(sub)
     _add_router_command(sub)
+    _add_agent_commands(sub)
     return parser
 
 

@@ -1,0 +1,405 @@
+"""The robot's loop: step the world, label what it crossed, learn, replan, drive, share.
+
+One :class:`Agent` is one robot. Its world, network and telemetry are handed in, so the loop
+imports no transport: ``gossip`` is anything with the :class:`~swarm.agent.gossip.Gossip` methods
+(``None`` for a robot alone). Everything runs on sim time; peers are kept in step by the lag bound
+and by a barrier at every share instant, so that results depend on seeds, not machine speed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import signal
+import time as wallclock
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm.agent import checkpoint, truth
+from swarm.agent.controller import PathFollower, StuckDetector
+from swarm.agent.forest import EvolutionaryForest
+from swarm.agent.gossip import Gossip
+from swarm.agent.planner import NoPath, cell_costs, plan
+from swarm.agent.telemetry import NullRecorder
+from swarm.agent.tree import Tree, TreeFormatError
+from swarm.config import AgentConfig
+from swarm.world.labels import Labeler
+from swarm.world.terrain import KP_CLASSES
+
+RECOVERY_TIME = 1.0         # sim seconds of reversing after getting stuck
+OFF_PATH = 1.5              # metres off the planned path that force a replan
+CLOCK_PERIOD = 0.1          # sim seconds between clock ticks sent to peers
+PROGRESS_PERIOD = 10.0      # sim seconds between progress lines
+STARTUP_WAIT = 60.0         # wall seconds to wait for the expected peers to appear
+PEER_WAIT = 120.0           # wall seconds a live but silent peer may hold this one back
+
+
+@dataclass
+class Record:
+    """What one run of one robot did: written as JSON to the run's folder."""
+
+    robot: int
+    mode: str
+    map: str
+    seed: int
+    goals: int
+    goal_times: list[float] = field(default_factory=list)
+    finished: bool = False
+    sim_time: float = 0.0
+    distance: float = 0.0
+    samples: int = 0
+    stuck: int = 0
+    replans: int = 0
+    trees_sent: int = 0
+    trees_received: int = 0
+    trees_adopted: int = 0
+    trees_culled: int = 0
+    trees_rejected: int = 0
+    max_lag: float = 0.0
+    peer_waits: int = 0
+    accuracy: list[tuple[float, float]] = field(default_factory=list)
+    network: dict[str, int] = field(default_factory=dict)
+    wall_time: float = 0.0
+    status: str = "running"
+
+
+class Agent:
+    """One robot: ``run()`` drives it through its goals and returns its :class:`Record`."""
+
+    def __init__(
+        self,
+        cfg: AgentConfig,
+        world: Any,
+        gossip: Gossip | None = None,
+        recorder: Any = None,
+        out_dir: str | Path | None = None,
+        resume: bool = False,
+        expect_peers: int = 0,
+        progress: Callable[[dict[str, Any]], None] | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.world = world
+        self.map = world.map
+        self.gossip = gossip if cfg.mode == "exchange" else None
+        self.telemetry = recorder or NullRecorder()
+        self.out_dir = Path(out_dir) if out_dir else None
+        self.expect_peers = expect_peers
+        self.progress = progress or (lambda line: None)
+        self.id = gossip.agent_id if gossip is not None else f"robot{cfg.robot}"
+        self.learns = cfg.mode in ("solo", "exchange")
+        self.forest = EvolutionaryForest(seed=robot_seeds(cfg.seed, cfg.robot)[1], **cfg.forest)
+        if resume:
+            self._resume()
+        self.goals = [tuple(g) for g in self.map.goals[cfg.robot]]
+        self.record = Record(robot=cfg.robot, mode=cfg.mode, map=self.map.name, seed=cfg.seed,
+                             goals=len(self.goals))
+        rows, cols = self.map.shape
+        self._cells = np.stack(np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij"),
+                               axis=-1).reshape(-1, 2)
+        self._kp = np.asarray(KP_CLASSES, dtype=float)
+        self._blocked = np.zeros(self.map.shape, dtype=bool)
+        self._follower = PathFollower(wheel_base=world.wheel_base,
+                                      max_wheel_speed=cfg.cruise_speed)
+        self._stuck = StuckDetector()
+        self._labeler = Labeler()
+        self._costs = np.ones(self.map.shape)
+        self._seen_trees: set[str] = set()
+        self._pending: list[dict[str, Any]] = []
+        self._stop = False
+
+    # -- the loop ---------------------------------------------------------------------------
+
+    def run(self) -> Record:
+        started = wallclock.monotonic()
+        previous = signal.signal(signal.SIGTERM, self._on_sigterm)
+        try:
+            self._run()
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+            self.record.wall_time = wallclock.monotonic() - started
+            self._save()
+            self.telemetry.close()
+        return self.record
+
+    def _run(self) -> None:
+        cfg = self.cfg
+        obs = self.world.reset()
+        self._telemetry_terrain()
+        self._wait_for_peers_to_join()
+        goal = 0
+        command = (0.0, 0.0)
+        recover_until = -1.0
+        next_replan = next_share = next_clock = next_ckpt = next_log = next_progress = 0.0
+        last_xy = (obs.x, obs.y)
+        self._refresh_belief(obs.time)
+        self._replan(obs, goal)
+        while goal < len(self.goals) and obs.time < cfg.time_limit and not self._stop:
+            if self.gossip is not None and obs.time >= next_clock:
+                self.gossip.publish_clock(obs.time)
+                next_clock += CLOCK_PERIOD
+            self._keep_in_step(obs.time)
+            obs = self.world.step(command)
+            t = obs.time
+            self.record.sim_time = t
+            self.record.distance += math.hypot(obs.x - last_xy[0], obs.y - last_xy[1])
+            last_xy = (obs.x, obs.y)
+
+            replan = False
+            self._learn(self._labeler.update(obs))
+            forward = 0.5 * (command[0] + command[1])
+            if t >= recover_until and self._stuck.update(t, forward, obs.speed):
+                self._on_stuck(obs)
+                recover_until = t + RECOVERY_TIME
+                replan = True
+            gx, gy = self.goals[goal]
+            if math.hypot(obs.x - gx, obs.y - gy) <= cfg.goal_radius:
+                self.record.goal_times.append(round(t, 3))
+                self.telemetry.event(t, f"reached goal {goal + 1}/{len(self.goals)}")
+                goal += 1
+                if goal == len(self.goals):
+                    break
+                replan = True
+            if self.gossip is not None and t >= next_share:
+                self._share(t)
+                next_share += cfg.share_period
+            if t >= next_replan:
+                self._refresh_belief(t)
+                next_replan += cfg.replan_period
+                replan = True
+            if replan or (t >= recover_until and
+                          self._follower.distance_to_path(obs.x, obs.y) > OFF_PATH):
+                self._replan(obs, goal)
+            if t < recover_until:
+                command = (-0.5 * cfg.cruise_speed, -0.5 * cfg.cruise_speed)
+            else:
+                command = self._follower.command(obs.x, obs.y, obs.yaw)
+            if t >= next_log:
+                self._telemetry_tick(obs)
+                next_log += cfg.telemetry_period
+            if t >= next_ckpt:
+                self._checkpoint()
+                next_ckpt += cfg.checkpoint_period
+            if t >= next_progress:
+                self.progress({"robot": cfg.robot, "t": round(t, 1), "goals": goal,
+                               "of": len(self.goals), "samples": self.record.samples,
+                               "adopted": self.record.trees_adopted})
+                next_progress += PROGRESS_PERIOD
+        self.record.finished = goal == len(self.goals)
+        self.record.status = ("finished" if self.record.finished else
+                              "terminated" if self._stop else "time_limit")
+        if self.gossip is not None and self.learns:
+            self._publish(self.record.sim_time)
+        self._refresh_belief(self.record.sim_time)
+
+    # -- learning and belief --------------------------------------------------------------
+
+    def _learn(self, samples: list[tuple[tuple[int, int], float]]) -> None:
+        if not samples:
+            return
+        cells = np.array([cell for cell, _ in samples], dtype=int)
+        labels = np.array([label for _, label in samples], dtype=float)
+        self._blocked[cells[labels == 0.0, 0], cells[labels == 0.0, 1]] = True
+        self.record.samples += len(samples)
+        if self.learns:
+            self.forest.learn_many(self.world.features(cells), labels)
+
+    def _on_stuck(self, obs) -> None:
+        """Mark the cell the robot pushes against as blocked (a class-0 sample) and back off."""
+        self.record.stuck += 1
+        self._stuck.reset()
+        reach = 0.6 * self.map.cell_size + self.world.robot_radius
+        ahead = np.array([obs.x + reach * math.cos(obs.yaw), obs.y + reach * math.sin(obs.yaw)])
+        cell = tuple(int(v) for v in self.map.cell_of(ahead))
+        if cell == tuple(obs.cell) or not self.map.in_bounds(np.array([cell]))[0]:
+            return
+        self._learn([self._labeler.blocked(cell)])
+        self.telemetry.event(obs.time, f"stuck: cell {cell} marked blocked")
+
+    def _refresh_belief(self, t: float) -> None:
+        """Recompute every cell's crossing cost from what this robot knows now."""
+        if self.cfg.mode == "oracle":
+            self._costs = truth.oracle_costs(self.map)
+            believed = np.asarray(self.map.kp, dtype=float)
+        elif self.learns and self.forest.n_seen > 0:
+            proba = self._belief_proba()
+            self._costs = cell_costs(proba, self._kp).reshape(self.map.shape)
+            believed = self._kp[np.argmax(proba, axis=1)].reshape(self.map.shape)
+            self.telemetry.belief(t, (proba @ self._kp).reshape(self.map.shape))
+        else:
+            self._costs = np.ones(self.map.shape)
+            believed = np.ones(self.map.shape)
+        self._costs = np.where(self._blocked, np.inf, self._costs)
+        self.record.accuracy.append((round(t, 3), round(truth.belief_accuracy(self.map, believed),
+                                                       4)))
+
+    def _belief_proba(self) -> np.ndarray:
+        """P(class) of every cell, columns in KP_CLASSES order (unseen classes get 0)."""
+        raw = self.forest.predict_proba_many(self.world.features(self._cells))
+        proba = np.zeros((len(self._cells), len(self._kp)))
+        for column, label in enumerate(self.forest.classes_):
+            proba[:, int(np.argmin(np.abs(self._kp - float(label))))] += raw[:, column]
+        return proba
+
+    # -- planning -------------------------------------------------------------------------
+
+    def _replan(self, obs, goal: int) -> None:
+        if goal >= len(self.goals):
+            return
+        self.record.replans += 1
+        start = tuple(int(v) for v in obs.cell)
+        target = tuple(int(v) for v in self.map.cell_of(np.array(self.goals[goal])))
+        costs = self._costs.copy()
+        costs[target] = min(costs[target], 50.0) if np.isfinite(costs[target]) else 50.0
+        for attempt in (costs, np.where(np.isinf(costs) & ~self._blocked, 100.0, costs),
+                        np.where(np.isinf(costs), 100.0, costs)):
+            try:
+                cells = plan(attempt, start, target)
+                break
+            except NoPath:
+                continue
+        else:
+            cells = [start, target]
+        centres = np.asarray(self.map.cell_center(np.array([c[0] for c in cells]),
+                                                  np.array([c[1] for c in cells])))
+        waypoints = np.vstack([[obs.x, obs.y], centres[1:-1], [self.goals[goal]]])
+        self._follower.set_path([tuple(p) for p in waypoints])
+        self.telemetry.path(obs.time, waypoints)
+
+    # -- sharing --------------------------------------------------------------------------
+
+    def _share(self, t: float) -> None:
+        """Send the fittest trees, wait until every live peer has reached ``t``, adopt theirs."""
+        if self.learns:
+            self._publish(t)
+        self.gossip.publish_clock(t)
+        self._wait_until(lambda clocks: all(c >= t for c in clocks), t)
+        self._pending += self.gossip.take_trees()
+        due = [o for o in self._pending if o.get("sim_time", 0.0) <= t]
+        self._pending = [o for o in self._pending if o.get("sim_time", 0.0) > t]
+        for offer in due:
+            self._adopt(offer, t)
+        alive_foreign = sum(1 for s in self.forest.stats() if s["origin"] != "self")
+        self.record.trees_culled = max(0, self.record.trees_adopted - alive_foreign)
+        self.record.network = self.gossip.counters()
+
+    def _publish(self, t: float) -> None:
+        if self.forest.n_seen == 0:
+            return
+        offers = [{"tree": r.tree.to_dict(), "fitness": float(r.fitness),
+                   "origin": self.id if r.origin == "self" else r.origin, "age": int(r.age)}
+                  for r in self.forest.fittest(self.cfg.share_trees)]
+        if offers:
+            self.gossip.publish_trees(offers, t)
+            self.record.trees_sent += len(offers)
+
+    def _adopt(self, offer: dict[str, Any], t: float) -> None:
+        self.record.trees_received += 1
+        if not self.learns or offer.get("origin") == self.id:
+            return
+        try:
+            tree = Tree.from_dict(offer["tree"])
+        except (TreeFormatError, KeyError, TypeError) as exc:
+            self.record.trees_rejected += 1
+            self.telemetry.event(t, f"rejected a tree from {offer.get('sender')}: {exc}")
+            return
+        key = _tree_key(offer["tree"])
+        if key in self._seen_trees:
+            return
+        self._seen_trees.add(key)
+        if self.forest.adopt(tree, origin=str(offer.get("origin") or offer.get("sender"))):
+            self.record.trees_adopted += 1
+            self.telemetry.event(t, f"adopted a tree from {offer.get('origin')}")
+
+    def _wait_for_peers_to_join(self) -> None:
+        if self.gossip is None or self.expect_peers <= 0:
+            return
+        deadline = wallclock.monotonic() + STARTUP_WAIT
+        while len(self.gossip.peers()) < self.expect_peers and wallclock.monotonic() < deadline:
+            wallclock.sleep(0.01)
+
+    def _keep_in_step(self, t: float) -> None:
+        """Never run more than ``lag_bound`` sim seconds ahead of the slowest live peer."""
+        if self.gossip is None:
+            return
+        bound = self.cfg.lag_bound
+        self._wait_until(lambda clocks: all(t - c <= bound for c in clocks), t)
+
+    def _wait_until(self, ready: Callable[[list[float]], bool], t: float) -> None:
+        deadline = None
+        while True:
+            clocks = self.gossip.peer_clocks()
+            live = [clocks.get(p, 0.0) for p in self.gossip.peers()]
+            if live:
+                self.record.max_lag = max(self.record.max_lag, t - min(live))
+            if ready(live) or self._stop:
+                return
+            now = wallclock.monotonic()
+            deadline = deadline or now + PEER_WAIT
+            if now > deadline:
+                self.record.peer_waits += 1
+                return
+            wallclock.sleep(0.0005)
+
+    # -- persistence, telemetry -----------------------------------------------------------
+
+    def _on_sigterm(self, signum, frame) -> None:
+        self._stop = True
+
+    def _checkpoint(self) -> None:
+        if self.out_dir is None:
+            return
+        if self.learns:
+            checkpoint.save(self._checkpoint_path(), self.forest.state_dict())
+        self._save()
+
+    def _checkpoint_path(self) -> Path:
+        return self.out_dir / f"robot{self.cfg.robot}.forest"
+
+    def _resume(self) -> None:
+        path = self._checkpoint_path() if self.out_dir else None
+        if path is not None and path.exists():
+            self.forest = EvolutionaryForest.from_state(checkpoint.load(path))
+
+    def _save(self) -> None:
+        if self.out_dir is None:
+            return
+        if self.learns and self.record.status != "running":
+            checkpoint.save(self._checkpoint_path(), self.forest.state_dict())
+        path = self.out_dir / f"robot{self.cfg.robot}.json"
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(self.record.__dict__, indent=1))
+        tmp.replace(path)
+
+    def _telemetry_terrain(self) -> None:
+        colours = (np.clip(self.map.appearance[..., :3], 0, 1) * 255).astype(np.uint8)
+        self.telemetry.terrain(colours, self.map.origin, self.map.cell_size)
+
+    def _telemetry_tick(self, obs) -> None:
+        self.telemetry.pose(obs.time, obs.x, obs.y, obs.yaw)
+        if self.gossip is not None:
+            self.gossip.publish_pose(obs.time, obs.x, obs.y, obs.yaw)
+        stats = self.forest.stats() if self.learns else []
+        if stats:
+            fitness = [s["fitness"] for s in stats]
+            size = float(np.mean([s["nodes"] for s in stats]))
+            self.telemetry.forest(obs.time, max(fitness), float(np.mean(fitness)), size)
+
+
+def robot_seeds(seed: int, robot: int) -> tuple[int, int]:
+    """The world's and the forest's seeds of one robot of a run: distinct, and fixed by both."""
+    world, forest = np.random.SeedSequence([seed, robot]).generate_state(2)
+    return int(world), int(forest)
+
+
+def _tree_key(tree: dict[str, Any]) -> str:
+    """Identity of a tree's structure: the same splits are the same knowledge."""
+    digest = hashlib.blake2b(digest_size=16)
+    digest.update(np.asarray(tree["feature"]).tobytes())
+    digest.update(np.asarray(tree["threshold"]).tobytes())
+    digest.update(repr(tree["features"]).encode())
+    return digest.hexdigest()
