@@ -1,0 +1,153 @@
+"""Prequential benchmark: EvolutionaryForest beside River's ARF(10) and Hoeffding tree.
+
+Run by hand (river is in the `bench` extra):
+
+    .venv/bin/python benchmarks/forest_vs_river.py [--sea 20000] [--terrain 20000] [--long 200000]
+
+For every stream it prints test-then-train accuracy, samples per second (predict + learn) and the
+model's size (pickled bytes) after the stream, all from one run; then the forest's traced memory
+at 100k and 200k samples of a long SEA stream. Figures depend on the machine and its load: compare
+the columns of one run, not runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import pickle
+import time
+import tracemalloc
+
+import numpy as np
+from river import datasets, forest, tree
+from river.datasets import synth
+
+from swarm.agent.forest import EvolutionaryForest
+
+
+def sea_drift(n: int, seed: int = 7):
+    stream = synth.ConceptDriftStream(
+        stream=synth.SEA(variant=0, noise=0.1, seed=seed),
+        drift_stream=synth.ConceptDriftStream(
+            stream=synth.SEA(variant=2, noise=0.1, seed=seed + 1),
+            drift_stream=synth.SEA(variant=1, noise=0.1, seed=seed + 2),
+            position=n // 3,
+            width=n // 50,
+            seed=seed,
+        ),
+        position=n // 3,
+        width=n // 50,
+        seed=seed,
+    )
+    return list(itertools.islice(stream, n))
+
+
+def terrain(n: int, seed: int = 3):
+    try:
+        from swarm.world.maps import load_map
+    except ImportError:
+        return None
+    m = load_map("bands")
+    rng = np.random.default_rng(seed)
+    r = rng.integers(0, m.appearance.shape[0], n)
+    c = rng.integers(0, m.appearance.shape[1], n)
+    feats = m.appearance[r, c].astype(float)
+    feats += rng.normal(0, 0.1 * feats.std(axis=0) + 1e-9, feats.shape)
+    names = list(getattr(m, "feature_names", [str(j) for j in range(feats.shape[1])]))
+    return [
+        (dict(zip(names, row.tolist(), strict=True)), float(k))
+        for row, k in zip(feats, m.kp[r, c], strict=True)
+    ]
+
+
+def run_one(model, data):
+    ok = 0
+    t0 = time.perf_counter()
+    for x, y in data:
+        ok += model.predict_one(x) == y
+        model.learn_one(x, y)
+    return ok / len(data), len(data) / (time.perf_counter() - t0)
+
+
+def run_batch(model, data, batch=32):
+    keys = list(data[0][0])
+    X = np.array([[x.get(k, 0.0) for k in keys] for x, _ in data], dtype=float)
+    y = np.array([v for _, v in data])
+    ok = 0
+    t0 = time.perf_counter()
+    for s in range(0, len(X), batch):
+        pred = model.predict_many(X[s : s + batch])
+        ok += int((pred == y[s : s + batch]).sum()) if pred[0] is not None else 0
+        model.learn_many(X[s : s + batch], y[s : s + batch])
+    return ok / len(X), len(X) / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sea", type=int, default=20_000)
+    ap.add_argument("--terrain", type=int, default=20_000)
+    ap.add_argument("--long", type=int, default=200_000)
+    args = ap.parse_args()
+
+    streams = {
+        "Bananas": list(datasets.Bananas()),
+        "Phishing": [(x, int(y)) for x, y in datasets.Phishing()],
+        f"SEA drift {args.sea // 1000}k": sea_drift(args.sea),
+    }
+    t = terrain(args.terrain)
+    if t is None:
+        print("swarm.world is not available: no terrain stream")
+    else:
+        streams[f"terrain bands {args.terrain // 1000}k"] = t
+
+    learners = {
+        "EF learn_one": (lambda: EvolutionaryForest(seed=0), run_one),
+        "EF learn_many(32)": (lambda: EvolutionaryForest(seed=0), run_batch),
+        "ARF(10)": (lambda: forest.ARFClassifier(n_models=10, seed=0), run_one),
+        "HoeffdingTree": (lambda: tree.HoeffdingTreeClassifier(), run_one),
+    }
+    rows = []
+    for sname, data in streams.items():
+        for lname, (make, run) in learners.items():
+            model = make()
+            acc, sps = run(model, data)
+            size = len(pickle.dumps(model)) / 1024
+            rows.append((sname, lname, acc, sps, size))
+            print(
+                f"  {sname:18s} {lname:18s} acc {acc:.4f}  {sps:8.0f}/s  {size:8.0f} KB", flush=True
+            )
+
+    print()
+    print("| stream | learner | prequential accuracy | samples/s | model size (KB, pickled) |")
+    print("|---|---|---:|---:|---:|")
+    for sname, lname, acc, sps, size in rows:
+        print(f"| {sname} | {lname} | {acc:.4f} | {sps:,.0f} | {size:,.0f} |")
+
+    if args.long:
+        data = sea_drift(args.long, seed=11)
+        X = np.array([[x[k] for k in sorted(x)] for x, _ in data], dtype=float)
+        y = np.array([v for _, v in data])
+        model = EvolutionaryForest(seed=0)
+        tracemalloc.start()
+        marks = {}
+        t0 = time.perf_counter()
+        for s in range(0, len(X), 256):
+            model.learn_many(X[s : s + 256], y[s : s + 256])
+            done = s + 256
+            if done % 50_000 == 0 or done >= len(X):
+                marks[done] = tracemalloc.get_traced_memory()
+        elapsed = time.perf_counter() - t0
+        tracemalloc.stop()
+        print()
+        print(
+            f"EvolutionaryForest on a {args.long:,}-sample SEA stream, learn_many(256), "
+            f"{args.long / elapsed:,.0f} samples/s under tracemalloc"
+        )
+        print("| samples | traced memory now (KB) | traced peak so far (KB) |")
+        print("|---:|---:|---:|")
+        for k, (cur, peak) in marks.items():
+            print(f"| {k:,} | {cur / 1024:,.0f} | {peak / 1024:,.0f} |")
+
+
+if __name__ == "__main__":
+    main()
