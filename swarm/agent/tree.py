@@ -358,64 +358,60 @@ class Tree:
         yr = yi[rows]
         onehot = np.zeros((rows.size, n_cls))
         onehot[np.arange(rows.size), yr] = 1.0
-        best_w = np.full(self._n, -np.inf)
-        best_j = np.zeros(self._n, dtype=np.int64)
-        best_thr = np.zeros(self._n)
-        best_lc = np.zeros((self._n, n_cls))
-        best_rc = np.zeros((self._n, n_cls))
-        for j in range(X.shape[1]):
-            v = X[rows, j]
-            order = np.lexsort((v, lf))
-            ls, vs = lf[order], v[order]
-            cum = np.cumsum(onehot[order], axis=0)
-            new_group = np.r_[True, ls[1:] != ls[:-1]]
-            starts = np.flatnonzero(new_group)
-            group = np.cumsum(new_group) - 1
-            base = np.zeros((starts.size, n_cls))
-            base[1:] = cum[starts[1:] - 1]
-            total = np.empty_like(base)
-            total[:-1] = base[1:]
-            total[-1] = cum[-1]
-            total -= base
-            g = group[:-1]
-            left = cum[:-1] - base[g]
-            right = total[g] - left
-            nl = left.sum(axis=1)
-            nr = right.sum(axis=1)
-            cur, nxt = vs[:-1], vs[1:]
-            finite_cur = ~np.isnan(cur)
-            distinct = (cur < nxt) | (np.isnan(nxt) & finite_cur)
-            ok = ~new_group[1:] & distinct & finite_cur
-            ok &= (nl >= min_samples_leaf) & (nr >= min_samples_leaf)
-            idx = np.flatnonzero(ok)
-            if not idx.size:
-                continue
-            gi = g[idx]
-            parent = total[gi]
-            gain = information_gain(parent, left[idx], right[idx])
-            weighted = gain * (nl[idx] + nr[idx]) / n_total
-            pick = np.lexsort((-weighted, gi))  # best per group first
-            first = pick[np.r_[True, gi[pick][1:] != gi[pick][:-1]]]
-            i = idx[first]
-            leaves = ls[i]
-            w = weighted[first]
-            better = w > best_w[leaves]
-            if not better.any():
-                continue
-            i, leaves, w = i[better], leaves[better], w[better]
-            lo, hi = vs[i], vs[i + 1]
-            thr = np.where(np.isnan(hi), lo, (lo + hi) / 2.0)
-            thr = np.where(thr < hi, thr, lo)  # the midpoint must stay below the next value
-            best_w[leaves] = w
-            best_j[leaves] = j
-            best_thr[leaves] = thr
-            best_lc[leaves] = left[i]
-            best_rc[leaves] = right[i]
-        found = np.flatnonzero(np.isfinite(best_w))
-        return {
-            int(k): (float(best_w[k]), int(best_j[k]), float(best_thr[k]), best_lc[k], best_rc[k])
-            for k in found
-        }
+        V = X[rows]  # (m, f)
+        m, f = V.shape
+        if f == 0:
+            return {}
+        # sort every column by (leaf, value) in one argsort: leaf rank + value scaled into [0, 1)
+        lo = np.nanmin(np.where(np.isnan(V), np.inf, V), axis=0)
+        hi = np.nanmax(np.where(np.isnan(V), -np.inf, V), axis=0)
+        span = np.where(hi > lo, hi - lo, 1.0)
+        scaled = np.where(np.isnan(V), 0.9999, (V - lo) / span * 0.999)
+        order = np.argsort(lf[:, None] + scaled, axis=0, kind="stable")  # (m, f)
+        ls = lf[order]  # (m, f)
+        vs = np.take_along_axis(V, order, axis=0)
+        cum = np.cumsum(onehot[order], axis=0)  # (m, f, C)
+        new_group = np.ones((m, 1), dtype=bool)
+        srt = np.sort(lf)
+        new_group[1:, 0] = srt[1:] != srt[:-1]  # same leaf grouping in every column
+        starts = np.flatnonzero(new_group[:, 0])
+        group = np.cumsum(new_group[:, 0]) - 1
+        base = np.zeros((starts.size, f, n_cls))
+        base[1:] = cum[starts[1:] - 1]
+        total = np.empty_like(base)
+        total[:-1] = base[1:]
+        total[-1] = cum[-1]
+        total -= base
+        g = group[:-1]
+        left = cum[:-1] - base[g]  # (m-1, f, C)
+        right = total[g] - left
+        nl = left.sum(axis=2)
+        nr = right.sum(axis=2)
+        cur, nxt = vs[:-1], vs[1:]
+        finite_cur = ~np.isnan(cur)
+        distinct = (cur < nxt) | (np.isnan(nxt) & finite_cur)
+        ok = ~new_group[1:] & distinct & finite_cur
+        ok &= (nl >= min_samples_leaf) & (nr >= min_samples_leaf)
+        pos, feat = np.nonzero(ok)
+        if not pos.size:
+            return {}
+        gi = g[pos]
+        parent = total[gi, feat]
+        lc, rc = left[pos, feat], right[pos, feat]
+        gain = information_gain(parent, lc, rc)
+        weighted = gain * (nl[pos, feat] + nr[pos, feat]) / n_total
+        # best per leaf: highest gain, then lowest feature, then lowest position
+        pick = np.lexsort((pos, feat, -weighted, gi))
+        first = pick[np.r_[True, gi[pick][1:] != gi[pick][:-1]]]
+        out = {}
+        for q in first:
+            i, j = pos[q], feat[q]
+            lo_v, hi_v = vs[i, j], vs[i + 1, j]
+            thr = lo_v if np.isnan(hi_v) else (lo_v + hi_v) / 2.0
+            if not thr < hi_v:
+                thr = lo_v
+            out[int(ls[i, j])] = (float(weighted[q]), int(j), float(thr), lc[q], rc[q])
+        return out
 
     def _grow(
         self,
