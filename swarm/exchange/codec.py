@@ -347,41 +347,52 @@ def _is_float(value: Any) -> bool:
     return type(value) is float
 
 
+#: the number of true values: a fast C call, where ndarray.any/all go through Python wrappers
+_count = np.count_nonzero
+
+
 def _check_forest(arrays: dict[str, np.ndarray], sizes: np.ndarray, n_features: np.ndarray) -> None:
     """Every tree is a real binary tree rooted at its node 0: children after parents and inside
-    the tree, one parent each, depth <= MAX_DEPTH, features in range, finite numbers."""
-    if not np.isfinite(arrays["threshold"]).all():
+    the tree, one parent each, depth <= MAX_DEPTH, features in range, finite numbers.
+
+    Written for few numpy calls per bundle (their fixed cost dominates on small bundles).
+    """
+    if _count(~np.isfinite(arrays["threshold"])):
         raise DecodeError("invalid", "thresholds must be finite")
     counts = arrays["counts"]
-    if counts.size and not (np.isfinite(counts).all() and counts.min() >= 0.0):
+    if counts.size and (_count(~np.isfinite(counts)) or np.minimum.reduce(counts) < 0.0):
         raise DecodeError("invalid", "counts must be finite and >= 0")
     feature, left, right = arrays["feature"], arrays["left"], arrays["right"]
-    total = feature.shape[0]
+    n_trees = sizes.shape[0]
     starts = np.cumsum(sizes) - sizes  # global index of each tree's root
-    tree_of = np.repeat(np.arange(sizes.shape[0]), sizes)
+    tree_of = np.repeat(np.arange(n_trees), sizes)
     leaf = feature == -1
-    if ((left == -1) != leaf).any() or ((right == -1) != leaf).any():
+    # a leaf has left == right == -1 (-1 & x == -1 only for x == -1); internal nodes' children
+    # are checked to be > their parent's index >= 0 below, so they are never -1
+    if _count((left & right)[leaf] != -1):
         raise DecodeError("invalid", "a leaf has feature == left == right == -1, others have none")
-    if feature.min() < -1 or (feature >= n_features[tree_of]).any():
+    if np.minimum.reduce(feature) < -1 or _count(feature >= n_features[tree_of]):
         raise DecodeError("invalid", "feature index out of range")
     internal = np.flatnonzero(~leaf)
-    if (2 * np.bincount(tree_of[internal], minlength=sizes.shape[0]) != sizes - 1).any():
+    owner = tree_of[internal]
+    if _count(2 * np.bincount(owner, minlength=n_trees) != sizes - 1):
         raise DecodeError("invalid", "a tree of n nodes needs (n - 1) / 2 internal nodes")
     if internal.size == 0:
         return
-    owner = tree_of[internal]
     local = internal - starts[owner]
-    for children in (left[internal], right[internal]):
-        if (children <= local).any() or (children >= sizes[owner]).any():
-            raise DecodeError("invalid", "every child index must be after its parent's and < n")
-    children = np.concatenate((left[internal], right[internal])) + np.tile(starts[owner], 2)
-    expected = np.ones(total, dtype=np.intp)
-    expected[starts] = 0
-    if (np.bincount(children, minlength=total) != expected).any():
+    owners = np.concatenate((owner, owner))
+    children = np.concatenate((left[internal], right[internal]))
+    parents = np.concatenate((local, local))
+    if _count(children <= parents) or _count(children >= sizes[owners]):
+        raise DecodeError("invalid", "every child index must be after its parent's and < n")
+    # n - 1 child links, all distinct, none a root (local index >= 1): exactly one parent each
+    children += starts[owners]
+    if np.maximum.reduce(np.bincount(children)) > 1:
         raise DecodeError("invalid", "every non-root node must have exactly one parent")
-    parent = np.arange(total)  # a root is its own parent
-    parent[children] = np.tile(internal, 2)
-    _check_depth(parent, starts[tree_of])
+    if np.maximum.reduce(sizes) > 2 * MAX_DEPTH + 1:  # a tree of depth d has at least 2d + 1 nodes
+        parent = np.arange(feature.shape[0])  # a root is its own parent
+        parent[children] = np.concatenate((internal, internal))
+        _check_depth(parent, starts[tree_of])
 
 
 def _check_depth(parent: np.ndarray, root: np.ndarray) -> None:
@@ -389,5 +400,5 @@ def _check_depth(parent: np.ndarray, root: np.ndarray) -> None:
     ancestor = parent
     for _ in range(MAX_DEPTH.bit_length() - 1):
         ancestor = ancestor[ancestor]
-    if (ancestor != root).any():
+    if _count(ancestor != root):
         raise DecodeError("limit", f"tree deeper than {MAX_DEPTH}")

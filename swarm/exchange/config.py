@@ -32,8 +32,10 @@ class MeshConfig:
     and connects to ``connect``; "client" connects to the routers in ``connect``. Multicast
     scouting is off unless ``config_file`` (a user's zenoh json5 file) is given: then that file is
     the base and only ``mode`` and non-empty ``listen``/``connect`` are set over it.
-    Inbound: a queue of ``queue_size`` messages (drop-oldest) and, per sender, a token bucket of
-    ``rate_limit`` messages/s with bursts of ``rate_burst``.
+    Inbound: a queue of at most ``queue_size`` messages and ``queue_bytes`` bytes (drop-oldest)
+    and, per sender, a token bucket of ``rate_limit`` messages/s with bursts of ``rate_burst``;
+    at most ``tree_queue`` tree bundles wait undecoded for ``take_trees`` (drop-oldest).
+    ``extra`` sets any other zenoh option last (json5 path -> value).
     """
 
     swarm_id: str = "default"
@@ -43,6 +45,8 @@ class MeshConfig:
     connect: tuple[str, ...] = ()
     config_file: str | None = None
     queue_size: int = 1024
+    queue_bytes: int = 64 << 20
+    tree_queue: int = 64
     rate_limit: float = 1000.0
     rate_burst: float = 500.0
     query_timeout: float = 2.0
@@ -62,8 +66,13 @@ class MeshConfig:
             raise ValueError("a client does not listen: give routers in 'connect' instead")
         if self.mode == "client" and not self.connect and self.config_file is None:
             raise ValueError("a client needs at least one router endpoint in 'connect'")
-        if self.queue_size < 1 or self.rate_limit <= 0 or self.rate_burst < 1:
-            raise ValueError("queue_size, rate_limit and rate_burst must be positive")
+        if (
+            self.queue_size < 1
+            or self.queue_bytes < 1
+            or self.rate_limit <= 0
+            or self.rate_burst < 1
+        ):
+            raise ValueError("queue sizes, rate_limit and rate_burst must be positive")
         if self.query_timeout <= 0:
             raise ValueError("query_timeout must be positive")
 

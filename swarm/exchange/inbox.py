@@ -38,7 +38,12 @@ class TokenBucket:
 
 
 class Inbox:
-    """A drop-oldest queue of raw messages ``(channel, sender, bytes)`` and counters by reason."""
+    """A drop-oldest queue of raw messages ``(channel, sender, bytes)`` and counters by reason.
+
+    At most ``size`` messages and ``max_queued_bytes`` bytes wait; a message over ``max_bytes`` is
+    refused before its bytes are copied out of zenoh; each sender gets ``rate`` messages a second
+    with bursts of ``burst`` (rate state is kept for the last ``max_senders`` senders).
+    """
 
     def __init__(
         self,
@@ -46,16 +51,20 @@ class Inbox:
         rate: float,
         burst: float,
         max_bytes: int,
+        max_queued_bytes: int = 64 << 20,
         max_senders: int = 1024,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.size, self.rate, self.burst, self.max_bytes = size, rate, burst, max_bytes
         self.max_senders = max_senders
+        self.max_queued_bytes = max(max_queued_bytes, max_bytes)
+        self._queued_bytes = 0
         self._clock = clock
         self._queue: deque[tuple[str, str, bytes]] = deque()
         self._buckets: dict[str, TokenBucket] = {}
         self._counts: Counter[str] = Counter()
         self._lock = threading.Lock()
+        self._nonempty = threading.Event()
 
     def offer(
         self, channel: str, sender: str, payload: bytes | Callable[[], bytes], size: int = -1
@@ -82,10 +91,16 @@ class Inbox:
                 return False
         data = payload() if callable(payload) else payload
         with self._lock:
-            if len(self._queue) >= self.size:
-                self._queue.popleft()
+            data = bytes(data)
+            while self._queue and (
+                len(self._queue) >= self.size
+                or self._queued_bytes + len(data) > self.max_queued_bytes
+            ):
+                self._queued_bytes -= len(self._queue.popleft()[2])
                 self._counts["dropped_queue_full"] += 1
-            self._queue.append((channel, sender, bytes(data)))
+            self._queue.append((channel, sender, data))
+            self._queued_bytes += len(data)
+            self._nonempty.set()
         return True
 
     def drain(self) -> list[tuple[str, str, bytes]]:
@@ -93,7 +108,13 @@ class Inbox:
         with self._lock:
             items = list(self._queue)
             self._queue.clear()
+            self._queued_bytes = 0
+            self._nonempty.clear()
         return items
+
+    def wait(self, timeout: float | None) -> bool:
+        """Block until something is queued (True) or ``timeout`` seconds pass (False)."""
+        return self._nonempty.wait(timeout)
 
     def count(self, reason: str, n: int = 1) -> None:
         with self._lock:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 ROOT = "swarm"
 #: Channels a message travels on; each agent puts on ``swarm/<swarm_id>/<channel>/<agent_id>``.
 CHANNELS = ("trees", "pose", "clock", "bye")
+TREES = "trees"
 ALIVE = "alive"  # liveliness tokens (membership)
 BEST = "best"  # queryables answering with the agent's current best bundle
 

@@ -11,7 +11,9 @@ Per agent ``A`` of swarm ``S`` (see :mod:`swarm.exchange.keys`):
   start and ``swarm/S/best/P`` whenever a peer P joins, so that a late joiner catches up at once.
 
 zenoh's callbacks only check size and rate and queue raw bytes (:class:`Inbox`); decoding and all
-state changes happen in the caller's thread, whenever a public method is called. ``Mesh``
+state changes happen in the caller's thread, whenever a public method is called. Tree bundles wait
+undecoded (at most ``tree_queue`` of them, drop-oldest) until :meth:`Mesh.take_trees`, so that
+polling ``peers()`` or ``peer_clocks()`` never pays for decoding trees. ``Mesh``
 satisfies ``swarm.agent.gossip.Gossip``.
 
 >>> from swarm.exchange.config import MeshConfig
@@ -35,7 +37,7 @@ from swarm.exchange import codec
 from swarm.exchange.codec import DecodeError
 from swarm.exchange.config import LocalEndpoints, MeshConfig, local_endpoints
 from swarm.exchange.inbox import Inbox
-from swarm.exchange.keys import ALIVE, BEST, CHANNELS, Keys
+from swarm.exchange.keys import ALIVE, BEST, CHANNELS, TREES, Keys
 
 __all__ = ["Mesh", "MeshConfig", "LocalEndpoints", "local_endpoints"]
 
@@ -43,7 +45,6 @@ log = logging.getLogger("swarm.exchange")
 
 #: channel a message arrived on -> the message kind it must carry
 _KIND_OF = {**{channel: channel for channel in CHANNELS}, BEST: "trees"}
-MAX_PENDING_OFFERS = 4096
 MAX_EVENTS = 4096
 
 
@@ -56,7 +57,11 @@ class Mesh:
         self.swarm_id = config.swarm_id
         self.keys = Keys(config.swarm_id, config.agent_id)
         self._inbox = Inbox(
-            config.queue_size, config.rate_limit, config.rate_burst, codec.MAX_MESSAGE_BYTES
+            config.queue_size,
+            config.rate_limit,
+            config.rate_burst,
+            max_bytes=codec.MAX_MESSAGE_BYTES,
+            max_queued_bytes=config.queue_bytes,
         )
         self._seq = itertools.count()
         self._sim_time = 0.0
@@ -68,7 +73,8 @@ class Mesh:
         self._clocks: dict[str, float] = {}
         self._poses: dict[str, tuple[float, float, float, float]] = {}
         self._tree_seq: dict[str, int] = {}
-        self._offers: deque[dict[str, Any]] = deque()
+        self._bundles: deque[tuple[str, str, bytes]] = deque()  # raw, decoded in take_trees
+        self._offers: list[dict[str, Any]] = []
         self._warned: set[tuple[str, str]] = set()
         self._closed = False
 
@@ -152,7 +158,8 @@ class Mesh:
         self._session.get(selector, self._on_reply, timeout=self.config.query_timeout)
 
     def _pump(self) -> None:
-        """Ask new peers for their best bundle; decode and apply everything queued."""
+        """Ask new peers for their best bundle; apply queued clocks, poses and goodbyes at once
+        and set tree bundles aside undecoded (decoding them is :meth:`take_trees`'s work)."""
         if self._closed:
             return
         with self._lock:
@@ -160,15 +167,25 @@ class Mesh:
         for agent in joined:
             self._query(self.keys.of(BEST, agent))
         for channel, sender, data in self._inbox.drain():
-            try:
-                message = codec.decode(data)
-            except DecodeError as exc:
-                self._drop(sender, exc.reason, exc.text)
-                continue
-            if message.sender != sender or message.kind != _KIND_OF.get(channel):
-                self._drop(sender, "mismatch", f"{message.kind} from {message.sender} on {channel}")
-                continue
-            self._apply(message)
+            if channel in (TREES, BEST):
+                if len(self._bundles) >= self.config.tree_queue:
+                    self._bundles.popleft()
+                    self._inbox.count("dropped_queue_full")
+                self._bundles.append((channel, sender, data))
+            else:
+                self._receive(channel, sender, data)
+
+    def _receive(self, channel: str, sender: str, data: bytes) -> None:
+        """Decode, check against the key it came on, and apply one message."""
+        try:
+            message = codec.decode(data)
+        except DecodeError as exc:
+            self._drop(sender, exc.reason, exc.text)
+            return
+        if message.sender != sender or message.kind != _KIND_OF.get(channel):
+            self._drop(sender, "mismatch", f"{message.kind} from {message.sender} on {channel}")
+            return
+        self._apply(message)
 
     def _drop(self, sender: str, reason: str, text: str) -> None:
         self._inbox.count(f"dropped_{reason}")
@@ -192,9 +209,6 @@ class Mesh:
                 return
             for offer in message.offers:
                 offer["sim_time"] = message.sim_time
-                if len(self._offers) >= MAX_PENDING_OFFERS:
-                    self._offers.popleft()
-                    self._inbox.count("dropped_unread")
                 self._offers.append(offer)
         elif message.kind == "clock":
             self._clocks[sender] = message.sim_time
@@ -213,6 +227,16 @@ class Mesh:
 
     # ------------------------------------------------------------------------------ the interface
 
+    @property
+    def session(self) -> zenoh.Session:
+        """The zenoh session (for extra declarations; the mesh owns and closes it)."""
+        return self._session
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until an inbound message is queued (True) or ``timeout`` seconds pass (False),
+        so that a loop with nothing else to do need not poll."""
+        return self._inbox.wait(timeout)
+
     def publish_trees(self, offers: list[dict[str, Any]], sim_time: float) -> None:
         """Send ``offers`` as one bundle to every peer and keep it for late joiners' queries."""
         if not offers:
@@ -226,8 +250,10 @@ class Mesh:
         """Offers received since the last call, oldest first; each has ``sender`` and ``sim_time``
         (the sender's sim time when it published the bundle)."""
         self._pump()
-        offers = list(self._offers)
-        self._offers.clear()
+        bundles, self._bundles = self._bundles, deque()
+        for channel, sender, data in bundles:
+            self._receive(channel, sender, data)
+        offers, self._offers = self._offers, []
         return offers
 
     def publish_clock(self, sim_time: float) -> None:

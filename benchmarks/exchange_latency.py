@@ -1,0 +1,252 @@
+"""Figures of swarm.exchange from one run: codec speed and size, one-way latency of a tree bundle
+over our mesh beside a raw zenoh put of the same bytes, and how many bundles a process takes in.
+
+    .venv/bin/python benchmarks/exchange_latency.py [--count 300] [--seconds 3]
+
+Trees are ``swarm.agent.tree.Tree.fit`` on random data (50-200 nodes) when that module exists,
+else valid random trees. Both processes run on this machine, so one-way latency is measured with
+the system-wide monotonic clock: the sender stamps its send time (ours: the bundle's sim_time;
+raw: an 8-byte attachment), the receiver subtracts it from its arrival time. "Ours" runs from
+before ``publish_trees`` (encode included) to ``take_trees`` returning the decoded offers in the
+receiver's own thread; "raw" from before ``session.put`` to zenoh's callback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from swarm.exchange import codec  # noqa: E402
+from swarm.exchange.config import MeshConfig, local_endpoints  # noqa: E402
+from swarm.exchange.mesh import Mesh  # noqa: E402
+from swarm.exchange.testing import random_tree  # noqa: E402
+
+SWARM = "bench"
+SIZES = (1, 5, 20)
+FLOOD_SEQ0 = 1 << 33  # seqs >= 2**32 are packed as uint64: patchable in place
+
+
+def make_trees(n: int, rng: np.random.Generator) -> tuple[list[dict], str]:
+    try:
+        from swarm.agent.tree import Tree
+    except ImportError:
+        return [random_tree(rng, int(rng.integers(25, 100)) * 2 + 1) for _ in range(n)], "random"
+    trees = []
+    while len(trees) < n:
+        X = rng.normal(size=(600, 8))
+        y = (X[:, 0] + 0.5 * X[:, 1] * X[:, 2] + rng.normal(scale=0.7, size=600) > 0).astype(int)
+        y += (X[:, 3] > 1.0).astype(int)
+        tree = Tree.fit(X, y, max_nodes=int(rng.integers(50, 201)),
+                        features=[f"f{j}" for j in range(8)])  # fmt: skip
+        d = tree.to_dict()
+        if 50 <= len(d["feature"]) <= 201:
+            trees.append(d)
+    return trees, "Tree.fit"
+
+
+def offers_of(trees: list[dict]) -> list[dict]:
+    return [{"tree": t, "fitness": 0.7, "origin": "tx", "age": 3} for t in trees]
+
+
+def timeit(fn, repeat: int) -> float:
+    """Median seconds of ``fn()``."""
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def codec_figures(trees: list[dict]) -> dict:
+    one, twenty = offers_of(trees[:1]), offers_of(trees[:20])
+    data1 = codec.encode_trees("tx", 1, 0.0, one)
+    data20 = codec.encode_trees("tx", 1, 0.0, twenty)
+    nodes = sum(len(t["feature"]) for t in trees[:20])
+    per = {
+        "encode_us_per_tree_1": timeit(lambda: codec.encode_trees("tx", 1, 0.0, one), 500) * 1e6,
+        "decode_us_per_tree_1": timeit(lambda: codec.decode(data1), 500) * 1e6,
+        "encode_ms_bundle_20": timeit(lambda: codec.encode_trees("tx", 1, 0.0, twenty), 200) * 1e3,
+        "decode_ms_bundle_20": timeit(lambda: codec.decode(data20), 200) * 1e3,
+    }
+    per["encode_us_per_tree_20"] = per["encode_ms_bundle_20"] * 1e3 / 20
+    per["decode_us_per_tree_20"] = per["decode_ms_bundle_20"] * 1e3 / 20
+    per["bytes_20"] = len(data20)
+    per["nodes_20"] = nodes
+    per["bytes_per_node"] = len(data20) / nodes
+    return per
+
+
+# ------------------------------------------------------------------------------------ receiver
+
+
+def receiver(listen: str, connect: str) -> None:
+    """Child process: take bundles over the mesh and raw puts; print JSON figures at the end."""
+    raw: dict[int, list[float]] = {n: [] for n in (0, *SIZES)}  # 0: clock-sized messages
+    done = []
+
+    def on_raw(sample: zenoh.Sample) -> None:
+        now = time.monotonic()
+        n, sent = struct.unpack("<Id", sample.attachment.to_bytes())
+        raw[n].append(now - sent)
+
+    config = MeshConfig(swarm_id=SWARM, agent_id="rx", listen=[listen], connect=[connect],
+                        rate_limit=1e6, rate_burst=1e6, queue_size=4096)  # fmt: skip
+    ours: dict[int, list[float]] = {n: [] for n in (0, *SIZES)}
+    flood: list[float] = []
+    last_clock = 0.0
+    with Mesh(config) as mesh:
+        subs = [
+            mesh.session.declare_subscriber(f"{SWARM}/raw", on_raw),
+            mesh.session.declare_subscriber(f"{SWARM}/done", lambda s: done.append(1)),
+        ]
+        print(json.dumps({"ready": True}), flush=True)
+        while not done:
+            mesh.wait(0.2)
+            offers = mesh.take_trees()
+            clock = mesh.peer_clocks().get("tx", last_clock)
+            now = time.monotonic()
+            if clock != last_clock:
+                ours[0].append(now - clock)
+                last_clock = clock
+            bundles: dict[float, int] = {}
+            for offer in offers:
+                if offer["sender"] == "tx":
+                    bundles[offer["sim_time"]] = bundles.get(offer["sim_time"], 0) + 1
+                else:
+                    flood.append(now)
+            for sent, n in bundles.items():
+                ours[n].append(now - sent)
+        counters = mesh.counters()
+        del subs
+    print(json.dumps({"ours": ours, "raw": raw, "flood": flood, "counters": counters}), flush=True)
+
+
+# -------------------------------------------------------------------------------------- sender
+
+
+def run(count: int, seconds: float) -> None:
+    rng = np.random.default_rng(3)
+    trees, source = make_trees(20, rng)
+    print(f"trees: {source}, nodes per tree {min(len(t['feature']) for t in trees)}.."
+          f"{max(len(t['feature']) for t in trees)}")  # fmt: skip
+    figures = codec_figures(trees)
+    print(f"encode: {figures['encode_us_per_tree_1']:.0f} us/tree (1-tree bundle), "
+          f"{figures['encode_us_per_tree_20']:.0f} us/tree (20-tree bundle)")  # fmt: skip
+    print(f"decode: {figures['decode_us_per_tree_1']:.0f} us/tree (1-tree bundle), "
+          f"{figures['decode_us_per_tree_20']:.0f} us/tree (20-tree bundle)")  # fmt: skip
+    print(f"20-tree bundle: {figures['bytes_20']} bytes, {figures['nodes_20']} nodes, "
+          f"{figures['bytes_per_node']:.1f} bytes/node, decode {figures['decode_ms_bundle_20']:.3f}"
+          f" ms (target < 1 ms), encode {figures['encode_ms_bundle_20']:.3f} ms")  # fmt: skip
+
+    codec_times = {}
+    for n in SIZES:
+        offers = offers_of(trees[:n])
+        data = codec.encode_trees("tx", 0, 0.0, offers)
+        codec_times[n] = (timeit(lambda o=offers: codec.encode_trees("tx", 0, 0.0, o), 100)
+                          + timeit(lambda d=data: codec.decode(d), 100)) * 1e6  # fmt: skip
+    plan = local_endpoints(2)
+    child = subprocess.Popen(
+        [sys.executable, __file__, "--receiver", plan[1].listen, plan[0].listen],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert json.loads(child.stdout.readline())["ready"]
+        config = MeshConfig(swarm_id=SWARM, agent_id="tx", listen=[plan[0].listen],
+                            connect=[plan[1].listen])  # fmt: skip
+        with Mesh(config) as mesh:
+            deadline = time.monotonic() + 20
+            while "rx" not in mesh.peers() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            session = mesh.session
+            raw_pub = session.declare_publisher(f"{SWARM}/raw")
+            tiny = codec.encode_clock("tx", 0, 0.0)
+            for _ in range(count):  # the mesh's own path with a message too small to cost codec
+                mesh.publish_clock(time.monotonic())
+                time.sleep(0.004)
+                raw_pub.put(tiny, attachment=struct.pack("<Id", 0, time.monotonic()))
+                time.sleep(0.004)
+            for n in SIZES:
+                offers = offers_of(trees[:n])
+                data = codec.encode_trees("tx", 0, 0.0, offers)
+                for _ in range(count):
+                    mesh.publish_trees(offers, time.monotonic())
+                    time.sleep(0.004)
+                    raw_pub.put(data, attachment=struct.pack("<Id", n, time.monotonic()))
+                    time.sleep(0.004)
+            flood_sent = flood(session, trees[:5], seconds)
+            time.sleep(0.5)
+            session.put(f"{SWARM}/done", b"")
+            result = json.loads(child.stdout.readline())
+    finally:
+        child.wait(timeout=30)
+
+    print(f"one-way latency, {count} messages each, p50 / p99 in microseconds:")
+    for n in (0, *SIZES):
+        ours = np.array(result["ours"][str(n)]) * 1e6
+        raw = np.array(result["raw"][str(n)]) * 1e6
+        p50o, p99o = np.percentile(ours, [50, 99])
+        p50r, p99r = np.percentile(raw, [50, 99])
+        if n == 0:
+            what = f"clock tick ({len(codec.encode_clock('tx', 0, 0.0))} B)"
+            extra = ""
+        else:
+            data = codec.encode_trees("tx", 0, 0.0, offers_of(trees[:n]))
+            what = f"{n:2d}-tree bundle ({len(data)} B)"
+            codec_us = codec_times[n]
+            extra = (f"; ours minus encode+decode ({codec_us:.0f} us): "
+                     f"{(p50o - codec_us) / p50r:.2f}x")  # fmt: skip
+        print(f"  {what:24s} ours {p50o:6.0f} / {p99o:6.0f} (n={len(ours)}), "
+              f"raw zenoh {p50r:5.0f} / {p99r:5.0f} (n={len(raw)}): "
+              f"ours/raw at p50 {p50o / p50r:.2f}x{extra}")  # fmt: skip
+    arrivals = np.array(result["flood"])
+    if arrivals.size > 5:
+        bundles = arrivals.size / 5
+        rate = bundles / (arrivals[-1] - arrivals[0])
+        print(f"intake: {rate:.0f} bundles/s of 5 trees taken by one process "
+              f"({bundles:.0f} taken of {flood_sent} sent in {seconds:.0f} s; the rest dropped "
+              f"oldest-first); receiver counters {result['counters']}")  # fmt: skip
+
+
+def flood(session: zenoh.Session, trees: list[dict], seconds: float) -> int:
+    """Put pre-encoded 5-tree bundles (fresh seq each) on the mesh's tree key as fast as we can."""
+    data = bytearray(codec.encode_trees("flood", FLOOD_SEQ0, 0.0, offers_of(trees)))
+    at = data.index(b"\xa3seq\xcf") + 5
+    publisher = session.declare_publisher(
+        f"swarm/{SWARM}/trees/flood", congestion_control=zenoh.CongestionControl.BLOCK
+    )
+    sent = 0
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        data[at : at + 8] = struct.pack(">Q", FLOOD_SEQ0 + sent)
+        publisher.put(bytes(data))
+        sent += 1
+    return sent
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--count", type=int, default=300, help="bundles per size for latency")
+    parser.add_argument("--seconds", type=float, default=3.0, help="length of the intake flood")
+    parser.add_argument(
+        "--receiver", nargs=2, metavar=("LISTEN", "CONNECT"), help=argparse.SUPPRESS
+    )
+    args = parser.parse_args()
+    if args.receiver:
+        receiver(*args.receiver)
+    else:
+        run(args.count, args.seconds)
+
+
+if __name__ == "__main__":
+    main()
