@@ -88,20 +88,19 @@ def _segment_distances(path: np.ndarray, x: float, y: float) -> np.ndarray:
 
 @dataclass
 class StuckDetector:
-    """Commanded to move but not moving: the measured-to-commanded speed ratio stays under
-    ``ratio`` for ``patience`` seconds of sim time while driving forward."""
+    """Commanded to move but going nowhere: the robot has stayed within ``radius`` metres of one
+    spot for ``patience`` seconds of sim time while its wheels were commanded to turn."""
 
-    ratio: float = 0.03
-    patience: float = 1.5
-    _since: float | None = None
+    radius: float = 0.15
+    patience: float = 3.0
+    _anchor: tuple[float, float, float] | None = None
 
-    def update(self, time: float, commanded: float, measured: float) -> bool:
-        if commanded < 0.2 or measured > self.ratio * commanded:
-            self._since = None
+    def update(self, time: float, x: float, y: float, commanding: bool) -> bool:
+        if (not commanding or self._anchor is None
+                or math.hypot(x - self._anchor[1], y - self._anchor[2]) > self.radius):
+            self._anchor = (time, x, y)
             return False
-        if self._since is None:
-            self._since = time
-        return time - self._since >= self.patience
+        return time - self._anchor[0] >= self.patience
 
     def reset(self) -> None:
-        self._since = None
+        self._anchor = None

@@ -1,8 +1,9 @@
 """What the agent needs from the network, declared here so that the agent never imports zenoh.
 
 Trees cross as plain data: a *tree offer* is a dict
-``{"tree": Tree.to_dict(), "fitness": float, "origin": str, "age": int}``; received offers also carry
-``"sender": str`` (the agent id they came from). ``swarm.exchange.mesh.Mesh`` satisfies this protocol.
+``{"tree": Tree.to_dict(), "fitness": float, "origin": str, "age": int}``; received offers also
+carry ``"sender"`` (the agent id they came from) and ``"sim_time"`` (the sender's sim time when it
+published them). ``swarm.exchange.mesh.Mesh`` satisfies this protocol.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ class Gossip(Protocol):
     agent_id: str
 
     def publish_trees(self, offers: list[dict[str, Any]], sim_time: float) -> None:
-        """Send this agent's fittest trees to every peer (and keep them for late joiners' queries)."""
+        """Send this agent's fittest trees to every peer (kept for late joiners' queries)."""
 
     def take_trees(self) -> list[dict[str, Any]]:
         """Tree offers decoded and validated since the last call, oldest first."""

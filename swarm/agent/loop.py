@@ -24,7 +24,7 @@ from swarm.agent import checkpoint, truth
 from swarm.agent.controller import PathFollower, StuckDetector
 from swarm.agent.forest import EvolutionaryForest
 from swarm.agent.gossip import Gossip
-from swarm.agent.planner import NoPath, cell_costs, plan
+from swarm.agent.planner import NoPath, cell_costs, plan, with_clearance
 from swarm.agent.telemetry import NullRecorder
 from swarm.agent.tree import Tree, TreeFormatError
 from swarm.config import AgentConfig
@@ -151,8 +151,8 @@ class Agent:
 
             replan = False
             self._learn(self._labeler.update(obs))
-            forward = 0.5 * (command[0] + command[1])
-            if t >= recover_until and self._stuck.update(t, forward, obs.speed):
+            moving = max(abs(command[0]), abs(command[1])) > 0.1
+            if t >= recover_until and self._stuck.update(t, obs.x, obs.y, moving):
                 self._on_stuck(obs)
                 recover_until = t + RECOVERY_TIME
                 replan = True
@@ -233,7 +233,7 @@ class Agent:
         else:
             self._costs = np.ones(self.map.shape)
             believed = np.ones(self.map.shape)
-        self._costs = np.where(self._blocked, np.inf, self._costs)
+        self._costs = with_clearance(np.where(self._blocked, np.inf, self._costs))
         self.record.accuracy.append((round(t, 3), round(truth.belief_accuracy(self.map, believed),
                                                        4)))
 

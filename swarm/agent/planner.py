@@ -45,6 +45,18 @@ def cell_costs(
     return np.where(p_blocked > blocked_above, np.inf, np.maximum(cost, 1.0))
 
 
+def with_clearance(cost: np.ndarray, penalty: float = 3.0) -> np.ndarray:
+    """``cost`` with ``penalty`` added to every passable cell that touches a wall (8-neighbours),
+    so that paths keep off walls where there is room and squeeze past them only where not."""
+    wall = np.pad(~np.isfinite(cost), 1)
+    rows, cols = cost.shape
+    near = np.zeros(cost.shape, dtype=bool)
+    for dr in (0, 1, 2):
+        for dc in (0, 1, 2):
+            near |= wall[dr:dr + rows, dc:dc + cols]
+    return np.where(near & np.isfinite(cost), cost + penalty, cost)
+
+
 def plan(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> list[tuple[int, int]]:
     """Cheapest 8-connected path of cells from ``start`` to ``goal`` (both included).
 

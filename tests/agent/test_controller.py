@@ -39,10 +39,12 @@ def test_distance_to_path():
 
 
 def test_stuck_detector_needs_patience_and_commanded_motion():
-    s = StuckDetector(ratio=0.05, patience=1.0)
-    assert not any(s.update(t * 0.1, 1.0, 0.0) for t in range(10))
-    assert s.update(1.0, 1.0, 0.0)
+    s = StuckDetector(radius=0.1, patience=1.0)
+    assert not any(s.update(t * 0.1, 0.0, 0.001 * t, True) for t in range(10))
+    assert s.update(1.0, 0.0, 0.01, True)          # a second within 0.1 m, wheels turning
     s.reset()
-    assert not s.update(2.0, 1.0, 0.0)
-    assert not s.update(3.5, 1.0, 0.5)      # moving again
-    assert not s.update(5.0, 0.0, 0.0)      # not commanded: not stuck
+    assert not s.update(2.0, 0.0, 0.0, True)
+    assert not s.update(3.5, 0.5, 0.0, True)       # moved away: a new anchor
+    assert not s.update(5.0, 0.5, 0.0, False)      # not commanded: not stuck
+    assert not s.update(5.5, 0.5, 0.0, True)
+    assert s.update(6.5, 0.55, 0.0, True)

@@ -5,7 +5,7 @@ import itertools
 import numpy as np
 import pytest
 
-from swarm.agent.planner import NoPath, cell_costs, path_cost, plan
+from swarm.agent.planner import NoPath, cell_costs, path_cost, plan, with_clearance
 
 KP = np.array([0.0, 0.1, 0.5, 1.0])
 
@@ -99,3 +99,13 @@ def test_cell_costs_from_beliefs():
     assert cost[3] == np.inf
     # 0.75 passable: (0.25/0.1 + 0.25/0.5 + 0.25) / 0.75 + 20 * 0.25
     assert cost[4] == pytest.approx((2.5 + 0.5 + 0.25) / 0.75 + 5.0)
+
+
+def test_clearance_keeps_paths_off_walls_where_there_is_room():
+    cost = np.ones((9, 12))
+    cost[4, 2:10] = np.inf                           # a wall along the straight line
+    padded = with_clearance(cost, penalty=3.0)
+    assert padded[3, 5] == padded[5, 1] == 4.0 and padded[0, 0] == 1.0
+    assert np.isinf(padded[4, 5])
+    path = plan(padded, (4, 0), (4, 11))
+    assert all(padded[r, c] == 1.0 for r, c in path[1:-1] if c in range(3, 9))
