@@ -1,3 +1,3 @@
-"""swarm: simulated robots that learn terrain passability with evolutionary forests and share trees."""
+"""swarm: simulated robots that learn terrain passability with evolutionary forests."""
 
 __version__ = "0.1.0"

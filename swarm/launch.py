@@ -65,6 +65,8 @@ def launch(
         proc = subprocess.Popen(agent_command(robot, args), stdout=subprocess.PIPE, stderr=log,
                                 text=True, start_new_session=True)
         agents.append(AgentProcess(robot, proc))
+    (out / "launch.json").write_text(json.dumps(
+        {"swarm_id": swarm_id, "pids": {f"robot{a.robot}": a.proc.pid for a in agents}}))
     readers = [threading.Thread(target=_read_progress, args=(a,), daemon=True) for a in agents]
     for reader in readers:
         reader.start()

@@ -326,10 +326,11 @@ class Agent:
         """Never run more than ``lag_bound`` sim seconds ahead of the slowest live peer."""
         if self.gossip is None:
             return
-        bound = self.cfg.lag_bound
-        self._wait_until(lambda clocks: all(t - c <= bound for c in clocks), t)
+        ahead = t + self.world.control_period - self.cfg.lag_bound
+        self._wait_until(lambda clocks: all(c >= ahead for c in clocks), t)
 
     def _wait_until(self, ready: Callable[[list[float]], bool], t: float) -> None:
+        """Block until ``ready(clocks of the live peers)``; a peer that leaves stops counting."""
         deadline = None
         while True:
             clocks = self.gossip.peer_clocks()

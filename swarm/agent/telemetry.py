@@ -15,6 +15,7 @@ import numpy as np
 
 APPLICATION_ID = "swarm"
 TIMELINE = "sim_time"
+TRAJECTORY_EVERY = 8        # poses between re-logs of the whole trajectory (its size grows)
 
 
 class Recorder:
@@ -46,7 +47,8 @@ class Recorder:
         self._rec.log(f"{base}/pose", rr.Arrows2D(
             origins=[[x, y]], vectors=[[0.6 * np.cos(yaw), 0.6 * np.sin(yaw)]],
             labels=[self._id]))
-        self._rec.log(f"{base}/trajectory", rr.LineStrips2D([self._trajectory]))
+        if len(self._trajectory) % TRAJECTORY_EVERY == 1:
+            self._rec.log(f"{base}/trajectory", rr.LineStrips2D([self._trajectory]))
 
     def path(self, time: float, waypoints: np.ndarray) -> None:
         self._rec.set_time(TIMELINE, duration=time)

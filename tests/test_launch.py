@@ -1,0 +1,109 @@
+"""`swarm launch`: real agent processes, real zenoh between them on 127.0.0.1, real MuJoCo."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from swarm.launch import merge_recordings
+
+
+class Launch:
+    """A `swarm launch` subprocess; cleanup stops it and every agent it started, by pid."""
+
+    def __init__(self, out: Path, *args: str) -> None:
+        self.out = out
+        cmd = [sys.executable, "-m", "swarm", "launch", "--out", str(out), "--quiet", *args]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True, start_new_session=True)
+
+    def pids(self, timeout: float = 30.0) -> dict[str, int]:
+        path = self.out / "launch.json"
+        end = time.monotonic() + timeout
+        while not path.exists():
+            assert time.monotonic() < end, "launcher wrote no launch.json"
+            time.sleep(0.05)
+        return json.loads(path.read_text())["pids"]
+
+    def wait(self, timeout: float = 150.0) -> tuple[int, str, str]:
+        out, err = self.proc.communicate(timeout=timeout)
+        return self.proc.returncode, out, err
+
+    def records(self) -> dict[int, dict]:
+        return {int(p.stem[5:]): json.loads(p.read_text()) for p in self.out.glob("robot*.json")}
+
+    def cleanup(self) -> None:
+        with contextlib.suppress(ProcessLookupError, FileNotFoundError, ValueError):
+            for pid in self.pids(timeout=0.1).values():
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGKILL)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.proc.wait(timeout=10)
+
+
+@pytest.fixture
+def launches():
+    started: list[Launch] = []
+    yield lambda out, *args: started.append(Launch(out, *args)) or started[-1]
+    for launch in started:
+        launch.cleanup()
+
+
+def test_three_robots_exchange_trees_within_the_lag_bound_and_record(tmp_path, launches):
+    rrd = tmp_path / "all.rrd"
+    run = launches(tmp_path / "run", "-n", "3", "--map", "bands", "--mode", "exchange",
+                   "--seed", "1", "--time-limit", "50", "--rerun", str(rrd))
+    code, out, err = run.wait()
+    assert code == 0, err
+    records = run.records()
+    assert sorted(records) == [0, 1, 2]
+    for robot, record in records.items():
+        assert record["status"] in ("finished", "time_limit"), record["status"]
+        assert record["trees_sent"] > 0
+        assert record["trees_adopted"] > 0, f"robot{robot} adopted nothing"
+        assert record["max_lag"] <= 1.0 + 1e-9
+        assert record["network"]["decoded"] > 0
+    assert "| robot | status |" in out and "recording saved" in out
+    printed = subprocess.run([str(Path(sys.executable).with_name("rerun")), "rrd", "print",
+                              str(rrd)], capture_output=True, text=True, timeout=60).stdout
+    for robot in range(3):
+        for entity in ("pose", "trajectory", "path", "belief", "forest/best", "forest/mean",
+                       "forest/size", "events"):
+            assert f"/robots/robot{robot}/{entity} " in printed, (robot, entity)
+    assert "/terrain " in printed
+
+
+def test_sigkill_of_one_agent_is_reported_and_the_others_finish(tmp_path, launches):
+    run = launches(tmp_path / "run", "-n", "3", "--map", "islands", "--mode", "exchange",
+                   "--time-limit", "60")
+    pids = run.pids()
+    record = tmp_path / "run" / "robot1.json"
+    end = time.monotonic() + 60
+    while not (record.exists() and json.loads(record.read_text()).get("sim_time", 0) > 5):
+        assert time.monotonic() < end, "robot1 never got going"
+        time.sleep(0.05)
+    os.kill(pids["robot1"], signal.SIGKILL)
+    code, out, err = run.wait()
+    assert code != 0
+    assert "robot1 failed (crashed" in err
+    records = run.records()
+    assert records[1]["status"] == "running"                # its last checkpoint, then killed
+    for robot in (0, 2):
+        assert records[robot]["status"] in ("finished", "time_limit")
+        assert records[robot]["sim_time"] >= min(60.0, records[robot]["goal_times"][-1]
+                                                 if records[robot]["finished"] else 60.0)
+
+
+def test_merge_ignores_missing_parts(tmp_path):
+    merge_recordings([tmp_path / "none.rrd"], tmp_path / "all.rrd")
+    assert not (tmp_path / "all.rrd").exists()
