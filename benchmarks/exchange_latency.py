@@ -8,7 +8,9 @@ else valid random trees. Both processes run on this machine, so one-way latency 
 the system-wide monotonic clock: the sender stamps its send time (ours: the bundle's sim_time;
 raw: an 8-byte attachment), the receiver subtracts it from its arrival time. "Ours" runs from
 before ``publish_trees`` (encode included) to ``take_trees`` returning the decoded offers in the
-receiver's own thread; "raw" from before ``session.put`` to zenoh's callback.
+receiver's own thread; "raw" from before ``session.put`` to zenoh's callback. The clock-tick row
+shows the mesh's own path (publisher, callback, inbox, wake-up of the receiving loop, decode) with
+a message too small for the codec to matter. Targets: 20-tree decode < 1 ms; ours <= 1.5x raw p50.
 """
 
 from __future__ import annotations
