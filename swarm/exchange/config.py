@@ -58,7 +58,7 @@ class MeshConfig:
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
         for name in ("listen", "connect"):
-            value = getattr(self, name)
+            value = getattr(self, name) or ()
             if isinstance(value, str):
                 value = [part for part in value.split(",") if part]
             object.__setattr__(self, name, tuple(str(v) for v in value))

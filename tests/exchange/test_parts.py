@@ -70,6 +70,10 @@ def test_users_zenoh_file_is_the_base(tmp_path):
     assert zenoh_json(config, "mode") == "peer"
 
 
+def test_missing_endpoints_may_be_none_or_empty_strings():
+    assert MeshConfig(listen=None, connect="").listen == () == MeshConfig(connect=None).connect
+
+
 def test_config_round_trips_through_a_dict():
     config = MeshConfig(swarm_id="s", agent_id="a", connect=["tcp/127.0.0.1:1"], rate_limit=5.0)
     assert MeshConfig.from_dict(config.to_dict()) == config
