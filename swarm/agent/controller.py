@@ -27,18 +27,15 @@ class PathFollower:
     max_wheel_speed: float
     lookahead: float = 1.0
     turn_in_place: float = 1.0
+    off_path: float = 0.0
+    """Distance (m) from the robot to the path ahead at the last :meth:`command`."""
     _path: np.ndarray = None  # type: ignore[assignment]
     _index: int = 0
 
     def set_path(self, waypoints: list[tuple[float, float]]) -> None:
         self._path = np.asarray(waypoints, dtype=float).reshape(-1, 2)
         self._index = 0
-
-    def distance_to_path(self, x: float, y: float) -> float:
-        """Distance from (x, y) to the nearest remaining segment of the path."""
-        if self._path is None or len(self._path) == 0:
-            return math.inf
-        return float(_segment_distances(self._path[self._index:], x, y).min())
+        self.off_path = 0.0
 
     def command(self, x: float, y: float, yaw: float) -> tuple[float, float]:
         """Wheel surface speeds (left, right) that steer toward the lookahead point."""
@@ -61,9 +58,10 @@ class PathFollower:
 
     def _advance(self, x: float, y: float) -> None:
         """Move the index to the nearest segment ahead (never back)."""
-        rest = self._path[self._index:]
-        if len(rest) > 1:
-            self._index += int(np.argmin(_segment_distances(rest, x, y)))
+        distances = _segment_distances(self._path[self._index:], x, y)
+        nearest = int(np.argmin(distances))
+        self.off_path = float(distances[nearest])
+        self._index += nearest
 
     def _target(self, x: float, y: float) -> tuple[float, float]:
         """First point of the path ahead at least ``lookahead`` away, else the path's end."""

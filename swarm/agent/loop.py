@@ -33,6 +33,7 @@ from swarm.world.terrain import KP_CLASSES
 
 RECOVERY_TIME = 1.0         # sim seconds of reversing after getting stuck
 OFF_PATH = 1.5              # metres off the planned path that force a replan
+REPLAN_CHANGE = 0.002       # share of cells whose believed cost changed by half that forces one
 CLOCK_PERIOD = 0.1          # sim seconds between clock ticks sent to peers
 PROGRESS_PERIOD = 10.0      # sim seconds between progress lines
 STARTUP_WAIT = 60.0         # wall seconds to wait for the expected peers to appear
@@ -87,6 +88,7 @@ class Agent:
         self.map = world.map
         self.gossip = gossip if cfg.mode == "exchange" else None
         self.telemetry = recorder or NullRecorder()
+        self.recording = recorder is not None
         self.out_dir = Path(out_dir) if out_dir else None
         self.expect_peers = expect_peers
         self.progress = progress or (lambda line: None)
@@ -168,11 +170,9 @@ class Agent:
                 self._share(t)
                 next_share += cfg.share_period
             if t >= next_replan:
-                self._refresh_belief(t)
+                replan |= self._refresh_belief(t)
                 next_replan += cfg.replan_period
-                replan = True
-            if replan or (t >= recover_until and
-                          self._follower.distance_to_path(obs.x, obs.y) > OFF_PATH):
+            if replan or (t >= recover_until and self._follower.off_path > OFF_PATH):
                 self._replan(obs, goal)
             if t < recover_until:
                 command = (-0.5 * cfg.cruise_speed, -0.5 * cfg.cruise_speed)
@@ -220,8 +220,10 @@ class Agent:
         self._learn([self._labeler.blocked(cell)])
         self.telemetry.event(obs.time, f"stuck: cell {cell} marked blocked")
 
-    def _refresh_belief(self, t: float) -> None:
-        """Recompute every cell's crossing cost from what this robot knows now."""
+    def _refresh_belief(self, t: float) -> bool:
+        """Recompute every cell's crossing cost from what this robot knows now; True if it
+        changed enough to replan (a wall appeared or went, or a cell's cost changed by half)."""
+        previous = self._costs
         if self.cfg.mode == "oracle":
             self._costs = truth.oracle_costs(self.map)
             believed = np.asarray(self.map.kp, dtype=float)
@@ -236,6 +238,11 @@ class Agent:
         self._costs = with_clearance(np.where(self._blocked, np.inf, self._costs))
         self.record.accuracy.append((round(t, 3), round(truth.belief_accuracy(self.map, believed),
                                                        4)))
+        walls = np.isinf(self._costs) != np.isinf(previous)
+        with np.errstate(invalid="ignore"):
+            ratio = self._costs / previous
+        moved = np.isfinite(ratio) & ((ratio > 1.5) | (ratio < 1 / 1.5))
+        return bool(walls.any() or moved.mean() > REPLAN_CHANGE)
 
     def _belief_proba(self) -> np.ndarray:
         """P(class) of every cell, columns in KP_CLASSES order (unseen classes get 0)."""
@@ -384,7 +391,7 @@ class Agent:
         self.telemetry.pose(obs.time, obs.x, obs.y, obs.yaw)
         if self.gossip is not None:
             self.gossip.publish_pose(obs.time, obs.x, obs.y, obs.yaw)
-        stats = self.forest.stats() if self.learns else []
+        stats = self.forest.stats() if self.learns and self.recording else []
         if stats:
             fitness = [s["fitness"] for s in stats]
             size = float(np.mean([s["nodes"] for s in stats]))

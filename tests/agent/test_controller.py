@@ -31,11 +31,16 @@ def test_turns_in_place_when_facing_away():
     assert left == -right != 0
 
 
-def test_distance_to_path():
+def test_off_path_is_the_distance_to_the_path_ahead():
     f = PathFollower(wheel_base=0.4, max_wheel_speed=1.0)
     f.set_path([(0, 0), (10, 0)])
-    assert f.distance_to_path(3.0, 2.0) == pytest.approx(2.0)
-    assert PathFollower(0.4, 1.0).distance_to_path(0, 0) == math.inf
+    f.command(3.0, 2.0, 0.0)
+    assert f.off_path == pytest.approx(2.0)
+    f.set_path([(0, 0), (4, 0), (4, 4)])
+    f.command(4.5, 3.0, 0.0)                     # past the corner: only the leg ahead counts
+    assert f.off_path == pytest.approx(0.5)
+    f.command(0.0, 1.0, 0.0)                     # the index never goes back
+    assert f.off_path == pytest.approx(4.0)
 
 
 def test_stuck_detector_needs_patience_and_commanded_motion():
