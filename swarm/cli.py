@@ -224,12 +224,92 @@ def _run_config_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_experiment_command(sub: argparse._SubParsersAction) -> None:
+    """`swarm experiment`: the paper's protocol, with statistics, a table and plots."""
+    p = sub.add_parser("experiment", help="run the paper's experiment (maps x robots x modes x "
+                       "trials) and write its table and plots")
+    p.add_argument("--quick", action="store_true", help="a small protocol that runs in minutes")
+    p.add_argument("--maps", help="comma-separated map names (default: the 3 reference maps)")
+    p.add_argument("--robots", help="comma-separated robot counts (default 2,3)")
+    p.add_argument("--modes", help="comma-separated modes (default blind,solo,exchange,oracle)")
+    p.add_argument("--trials", type=int, help="trials of solo and exchange (default 25)")
+    p.add_argument("--reference-trials", type=int,
+                   help="trials of blind and oracle, which do not depend on the seed (default 1)")
+    p.add_argument("--seed", type=int, help="base seed of the trials (default 0)")
+    p.add_argument("--time-limit", type=float, help="sim seconds a robot may take (default 900)")
+    p.add_argument("--config", metavar="FILE", help="TOML config passed to every agent")
+    p.add_argument("--jobs", type=int, help="trials run at once (default: the machine's cores)")
+    p.add_argument("--out", default="runs/experiment", help="results folder (resumes from it)")
+    p.add_argument("--report-only", action="store_true", help="only redo the table and plots")
+    p.set_defaults(run=_run_experiment)
+
+
+def _run_experiment(args: argparse.Namespace) -> int:
+    import dataclasses
+    import shlex
+
+    from swarm import experiment, report
+
+    base = experiment.QUICK if args.quick else experiment.Protocol()
+    changes = {"maps": _names(args.maps), "robots": _counts(args.robots),
+               "modes": _names(args.modes), "trials": args.trials,
+               "reference_trials": args.reference_trials, "seed": args.seed,
+               "time_limit": args.time_limit, "config": args.config}
+    protocol = dataclasses.replace(base, **{k: v for k, v in changes.items() if v is not None})
+    from swarm.config import MODES
+
+    for name in protocol.maps:
+        _check_map(name)
+    bad = [m for m in protocol.modes if m not in MODES]
+    if bad:
+        raise CliError(f"unknown mode {bad[0]!r} (known: {', '.join(MODES)})")
+    if protocol.trials < 1 or protocol.reference_trials < 1 or protocol.time_limit <= 0:
+        raise CliError("--trials and --reference-trials must be >= 1, --time-limit > 0")
+    if any(not 1 <= n <= 8 for n in protocol.robots):
+        raise CliError("--robots: each count must be 1..8")
+    if args.jobs is not None and args.jobs < 1:
+        raise CliError("--jobs must be >= 1")
+    out = Path(args.out)
+    if args.report_only:
+        records = experiment.load(out / "trials.jsonl")
+        if not records:
+            raise CliError(f"no trial records in {out / 'trials.jsonl'}")
+    else:
+        records = experiment.run(protocol, out, jobs=args.jobs)
+    header = f"Command: `swarm {shlex.join(sys.argv[1:])}`" if not args.report_only else ""
+    try:
+        text = report.write(records, out, header=header)
+    except RuntimeError as exc:
+        raise CliError(str(exc)) from None
+    print(text)
+    print(f"table: {out / 'summary.md'}; plots: {out / 'times.png'}, {out / 'learning.png'}")
+    failed = sum(r["status"] != "ok" for r in records)
+    if failed:
+        print(f"{failed} trial(s) failed: see the reason column of {out / 'trials.jsonl'}",
+              file=sys.stderr)
+    return 0
+
+
+def _names(text: str | None) -> tuple[str, ...] | None:
+    return None if text is None else tuple(p.strip() for p in text.split(",") if p.strip())
+
+
+def _counts(text: str | None) -> tuple[int, ...] | None:
+    if text is None:
+        return None
+    try:
+        return tuple(int(p) for p in text.split(",") if p.strip())
+    except ValueError:
+        raise CliError(f"--robots: expected comma-separated integers, got {text!r}") from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swarm", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_map_commands(sub)
     _add_router_command(sub)
     _add_agent_commands(sub)
+    _add_experiment_command(sub)
     return parser
 
 
