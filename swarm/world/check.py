@@ -199,3 +199,36 @@ def knowledge_payoff(m: Map) -> tuple[float, float]:
             blind += _path_time(m, _descend(time_to_goal(m, flat, gc), cell))
             cell = gc
     return blind, oracle
+
+
+# ---------------------------------------------------------------- walls
+
+WALL_NORMALS = ((1, 0), (-1, 0), (0, 1), (0, -1))
+"""(dr, dc) steps from the free side into a wall: faces facing -y, +y, -x, +x."""
+
+
+def wall_faces(m: Map, half: int = 3, depth: int = 3) -> list[tuple[int, int, int, int]]:
+    """Straight faces of interior Kp = 0 walls, at most one per direction: ``(row, col, dr, dc)``
+    with (row, col) the middle wall cell of a face ``2 * half + 1`` cells long and ``(dr, dc)`` the
+    step from the free side into the wall; the ``depth`` cells in front of the face are passable.
+    The map's rock border is left out (first found in row-major order)."""
+    kp = m.kp
+    rows, cols = kp.shape
+    wall = kp == 0
+    faces = []
+    for dr, dc in WALL_NORMALS:
+        ok = wall.copy()
+        for s in range(-half, half + 1):
+            along = np.roll(wall, (-s, 0) if dc else (0, -s), axis=(0, 1))
+            ok &= along
+            for d in range(1, depth + 1):
+                free = np.roll(~wall, (-s * abs(dc) + d * dr, -s * abs(dr) + d * dc), axis=(0, 1))
+                ok &= free
+        # rolling wraps around: keep only cells whose whole face and front lie on the map
+        m_ = half + depth + 1
+        ok[:m_, :] = ok[-m_:, :] = ok[:, :m_] = ok[:, -m_:] = False
+        hits = np.argwhere(ok)
+        if len(hits):
+            r, c = hits[len(hits) // 2]
+            faces.append((int(r), int(c), dr, dc))
+    return faces

@@ -282,7 +282,8 @@ def _goals(
 
 
 def _heights(types: np.ndarray) -> np.ndarray:
-    """Cell heights (m): passable ground at 0, impassable ground raised."""
+    """Cell heights (m): passable ground at 0, impassable ground raised (the world builds it as
+    wall boxes of this height, not as heightfield relief)."""
     return np.where(TYPE_KP[types] == 0.0, RAISED_HEIGHT, 0.0)
 
 

@@ -12,15 +12,16 @@ sand      0.5   pale beige, fine texture, smooth
 scrub     0.5   olive, coarse texture
 mud       0.1   brown, fine texture
 marsh     0.1   dark teal-green, smooth
-rock      0.0   grey like gravel but rougher (raised relief: impassable)
-thicket   0.0   dark green like marsh/meadow, very coarse (raised relief: impassable)
+rock      0.0   grey like gravel but rougher (a wall: impassable)
+thicket   0.0   dark green like marsh/meadow, very coarse (a wall: impassable)
 ========  ====  ================================================================
 
 Each type's appearance is a mean feature vector and a per-cell spread (natural variation between
 cells of the same type). The spreads make the classes overlap on every single feature (gravel and
 rock share their colour, meadow, marsh and thicket their hue, sand and mud their texture), so that
-no one feature gives the class but all features together nearly do. Kp = 0 types are physical: they
-stand ``RAISED_HEIGHT`` above the ground, a wall the robot cannot climb.
+no one feature gives the class but all features together nearly do. Kp = 0 types are physical: in
+the world they are vertical, frictionless walls ``RAISED_HEIGHT`` tall standing on the cells' edges,
+which the robot can neither climb nor tip over on.
 
 >>> [t.name for t in TERRAIN_TYPES if t.kp == 0.0]
 ['rock', 'thicket']
@@ -37,7 +38,7 @@ import numpy as np
 KP_CLASSES: tuple[float, ...] = (0.0, 0.1, 0.5, 1.0)
 FEATURE_NAMES: tuple[str, ...] = ("red", "green", "blue", "texture", "roughness")
 RAISED_HEIGHT = 0.6
-"""Height (m) of impassable (Kp = 0) ground above the passable ground."""
+"""Height (m) of the walls of impassable (Kp = 0) ground above the passable ground."""
 
 
 @dataclass(frozen=True)

@@ -2,8 +2,18 @@
 
 Passability is physics, and hidden: once per control period the cell under the robot sets the wheel
 hinges' damping to ``kv * (1/Kp - 1)``, so that against the velocity actuators (gain ``kv``) the
-steady wheel speed is Kp times the commanded one. Kp = 0 ground is raised relief the robot cannot
-climb. The robot reads only its pose, its speed, its wheel speeds and what cells look like.
+steady wheel speed is Kp times the commanded one. The robot reads only its pose, its speed, its
+wheel speeds, whether it is upright, and what cells look like.
+
+Geometry: the heightfield carries only the small relief of passable ground. Kp = 0 cells are walls:
+vertical, frictionless boxes ``RAISED_HEIGHT`` tall standing exactly on the cells' edges (runs of
+wall cells merged into few boxes, ``wall_boxes``). A heightfield step would be a ramp 0.25 m wide
+reaching into the neighbouring cells, which the robot climbs and flips on when it meets it at an
+angle; a vertical wall without friction gives it nothing to climb, so it stops or slides along.
+``Observation.upright`` reports whether the robot's body z axis points up (z component > 0.5); a
+robot that is not upright has failed (it should not happen on any map: tests/world/test_walls.py).
+The robot has a rear caster it rests on and a front one just clear of the ground, so that braking
+or reversing hard cannot tip it onto its nose either.
 
 >>> from swarm.world.maps import load_map
 >>> w = World(load_map("bands"), start=0, seed=1)
@@ -23,7 +33,7 @@ import mujoco
 import numpy as np
 
 from swarm.world.maps import Map
-from swarm.world.terrain import TYPE_RELIEF, look
+from swarm.world.terrain import RAISED_HEIGHT, TYPE_RELIEF, look
 
 WHEEL_RADIUS = 0.08
 """Wheel radius (m)."""
@@ -40,8 +50,18 @@ CONTROL_PERIOD = 0.05
 KV = 0.4
 """Velocity actuator gain (N m s / rad)."""
 MIN_DAMPING_KP = 0.1
-"""Kp used for the wheels' damping while the robot's centre is over Kp = 0 ground (only possible
-while pressed against a wall): the wall, not the damping, stops it."""
+"""Kp used for the wheels' damping should the robot's centre ever be over Kp = 0 ground (the walls
+keep it out; a safeguard): the wall, not the damping, stops it."""
+CHASSIS_Z = 0.0
+"""Height (m) of the chassis box's centre above the wheel axles (low: a low centre of mass)."""
+CASTER_GAP = 0.015
+"""Clearance (m) of the front caster over flat ground. The rear caster carries the robot; the front
+one touches only when the robot pitches forward (about 9 degrees), as when it brakes or reverses
+hard: without it the wheels' reaction torque tips the robot onto its nose."""
+UPRIGHT_MIN_Z = 0.5
+"""The robot is upright while its body z axis has a world z component above this."""
+WALL_DEPTH = 0.1
+"""How far (m) the Kp = 0 wall boxes reach below the ground, so no gap opens under them."""
 HFIELD_PER_CELL = 2
 """Heightfield samples per map cell along each axis (0.25 m apart: wider than a wheel)."""
 RELIEF_SEED = 7
@@ -68,15 +88,55 @@ class Observation:
     wheel_speeds: tuple[float, float]
     command: tuple[float, float]
     cell: tuple[int, int]
+    upright: bool = True
+    """Whether the robot's body z axis points up (its z component > ``UPRIGHT_MIN_Z``). False means
+    the robot has tipped over: a failure (reset the world), not a state to drive on from."""
 
 
 def heightfield(m: Map) -> np.ndarray:
-    """Heights (m) of the heightfield samples: cell heights plus each type's small bumps."""
+    """Heights (m) of the heightfield samples: passable cell heights plus each type's small bumps.
+
+    Kp = 0 cells are at ground level here (their walls are boxes, see ``wall_boxes``).
+    """
     k = HFIELD_PER_CELL
-    base = np.kron(m.height, np.ones((k, k)))
+    base = np.kron(np.where(m.kp > 0, m.height, 0.0), np.ones((k, k)))
     relief = np.kron(TYPE_RELIEF[m.types], np.ones((k, k)))
     rng = np.random.default_rng(RELIEF_SEED + m.seed)
     return base + relief * rng.uniform(0.0, 1.0, base.shape)
+
+
+def wall_boxes(kp: np.ndarray) -> np.ndarray:
+    """Rectangles (n, 4) of ``(row0, row1, col0, col1)`` (ends exclusive) covering exactly the
+    Kp = 0 cells: horizontal runs of wall cells, merged down the rows while they repeat."""
+    wall = np.pad(np.asarray(kp) == 0, ((0, 0), (1, 1))).astype(np.int8)
+    edge = np.diff(wall, axis=1)
+    starts, ends = np.argwhere(edge == 1), np.argwhere(edge == -1)  # both in row-major order
+    if len(starts) == 0:
+        return np.zeros((0, 4), dtype=int)
+    row, c0, c1 = starts[:, 0], starts[:, 1], ends[:, 1]
+    order = np.lexsort((row, c1, c0))
+    row, c0, c1 = row[order], c0[order], c1[order]
+    new = np.ones(len(row), dtype=bool)
+    new[1:] = (c0[1:] != c0[:-1]) | (c1[1:] != c1[:-1]) | (row[1:] != row[:-1] + 1)
+    first = np.flatnonzero(new)
+    last = np.append(first[1:], len(row)) - 1
+    return np.column_stack([row[first], row[last] + 1, c0[first], c1[first]])
+
+
+def _wall_geoms(m: Map) -> str:
+    """MJCF box geoms for the Kp = 0 cells: from below the ground to ``RAISED_HEIGHT``."""
+    cs, (x0, y0) = m.cell_size, m.origin
+    bottom = -WALL_DEPTH
+    hz, cz = (RAISED_HEIGHT - bottom) / 2, (RAISED_HEIGHT + bottom) / 2
+    lines = []
+    for i, (r0, r1, c0, c1) in enumerate(wall_boxes(m.kp).tolist()):
+        hx, hy = (c1 - c0) * cs / 2, (r1 - r0) * cs / 2
+        cx, cy = x0 + (c0 + c1) * cs / 2, y0 + (r0 + r1) * cs / 2
+        lines.append(
+            f'    <geom name="wall{i}" class="wall" type="box" pos="{cx} {cy} {cz}" '
+            f'size="{hx} {hy} {hz}"/>'
+        )
+    return "\n".join(lines)
 
 
 def _mjcf(m: Map, top: float) -> str:
@@ -91,17 +151,26 @@ def _mjcf(m: Map, top: float) -> str:
     return f"""
 <mujoco model="swarm-{m.name}">
   <option timestep="{TIMESTEP}" integrator="implicitfast"/>
+  <default>
+    <!-- frictionless (condim 1, its priority wins) so that nothing pushes the robot up a wall -->
+    <default class="wall">
+      <geom condim="1" priority="2" rgba="0.5 0.5 0.5 1"/>
+    </default>
+  </default>
   <asset>
     <hfield name="terrain" nrow="{rows * k}" ncol="{cols * k}" size="{rx} {ry} {top} 0.2"/>
   </asset>
   <worldbody>
     <geom name="terrain" type="hfield" hfield="terrain" pos="{cx} {cy} 0"
           friction="1 0.005 0.0001"/>
+{_wall_geoms(m)}
     <body name="robot" pos="0 0 {r + 0.01}">
       <freejoint name="robot"/>
-      <geom name="chassis" type="box" size="0.14 0.10 0.035" pos="-0.03 0 0.03" mass="3"/>
+      <geom name="chassis" type="box" size="0.14 0.10 0.035" pos="-0.03 0 {CHASSIS_Z}" mass="3"/>
       <geom name="caster" type="sphere" size="0.03" pos="-0.13 0 {0.03 - r}" mass="0.1"
             condim="1" priority="1"/>
+      <geom name="front_caster" type="sphere" size="0.03" pos="0.08 0 {0.03 - r + CASTER_GAP}"
+            mass="0.05" condim="1" priority="1"/>
       <body name="wheel_left" pos="0 {b} 0">
         <joint name="wheel_left" type="hinge" axis="0 1 0" damping="0" armature="0.001"/>
         <geom type="cylinder" size="{r} 0.015" quat="0.7071068 0.7071068 0 0" mass="0.3"/>
@@ -210,6 +279,8 @@ class World:
         d = self.data
         x, y, _, w, qx, qy, qz = d.qpos[0:7].tolist()
         vx, vy = d.qvel[0:2].tolist()
+        # world z component of the body z axis, from the quaternion
+        up = 1.0 - 2.0 * (qx * qx + qy * qy)
         yaw = math.atan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
         wl, wr = d.qvel[self._dof].tolist()
         return Observation(
@@ -221,6 +292,7 @@ class World:
             wheel_speeds=(wl * WHEEL_RADIUS, wr * WHEEL_RADIUS),
             command=self._command,
             cell=self._cell(x, y),
+            upright=up > UPRIGHT_MIN_Z,
         )
 
     # ------------------------------------------------------------------ stepping
