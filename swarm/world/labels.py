@@ -6,7 +6,9 @@ steady, and the robot has been in the cell past the transient. The robot stalled
 (ratio near 0), or its wheels slipping (body slower than the wheels' surface speed, as when it
 scrapes along a wall), is not terrain and does not count. When the robot leaves the cell, the mean
 ratio becomes a sample: the class of KP_CLASSES nearest on a log scale (among the passable ones:
-0 only comes from ``blocked``).
+0 only comes from ``blocked``). On slow ground the sample comes sooner: once ``label_after``
+seconds have counted in a cell, its sample is given while the robot is still in it (one sample
+per visit), so that a robot deep in mud knows it before it has crawled out of the cell.
 
 >>> from swarm.world.maps import load_map
 >>> from swarm.world.world import World
@@ -44,6 +46,7 @@ class Labeler:
     stall_ratio: ratios below it mean the robot is held by an obstacle, not slowed by ground.
     command_tolerance: relative change of the forward command that counts as a new command.
     max_slip: largest relative shortfall of body speed against wheel surface speed that counts.
+    label_after: counted time (s) after which a cell's sample is given without leaving it.
     """
 
     def __init__(
@@ -54,6 +57,7 @@ class Labeler:
         stall_ratio: float = 0.03,
         command_tolerance: float = 0.1,
         max_slip: float = 0.15,
+        label_after: float = 0.5,
     ):
         self.min_command = min_command
         self.settle = settle
@@ -61,6 +65,7 @@ class Labeler:
         self.stall_ratio = stall_ratio
         self.command_tolerance = command_tolerance
         self.max_slip = max_slip
+        self.label_after = label_after
         self.reset()
 
     def reset(self) -> None:
@@ -72,6 +77,7 @@ class Labeler:
         self._command_since = 0.0
         self._time = 0.0
         self._ratio_time = 0.0
+        self._given = False
 
     def update(self, obs) -> list[tuple[tuple[int, int], float]]:
         """Take one observation; return the samples of the cells completed (left) by it."""
@@ -94,16 +100,20 @@ class Labeler:
                 if ratio >= self.stall_ratio and rolling:
                     self._time += dt
                     self._ratio_time += ratio * dt
+                    if self._time >= self.label_after and not self._given:
+                        samples.append((self._cell, ratio_class(self._ratio_time / self._time)))
+                        self._given = True
         self._last_time = obs.time
         return samples
 
     def flush(self) -> tuple[tuple[int, int], float] | None:
         """The sample of the cell in progress (or None if too little counted), then forget it."""
         sample = None
-        if self._cell is not None and self._time >= self.min_time:
+        if self._cell is not None and self._time >= self.min_time and not self._given:
             sample = (self._cell, ratio_class(self._ratio_time / self._time))
         self._time = self._ratio_time = 0.0
         self._cell = None
+        self._given = False
         return sample
 
     @staticmethod

@@ -91,6 +91,9 @@ class Observation:
     upright: bool = True
     """Whether the robot's body z axis points up (its z component > ``UPRIGHT_MIN_Z``). False means
     the robot has tipped over: a failure (reset the world), not a state to drive on from."""
+    bump: tuple[int, int] | None = None
+    """The bumper: the (row, col) of the wall cell the robot touches at the end of the step, or
+    None. It says that something stops the robot there, not what the ground there looks like."""
 
 
 def heightfield(m: Map) -> np.ndarray:
@@ -226,6 +229,11 @@ class World:
             [self.model.jnt_qposadr[self.model.joint(n).id] for n in ("wheel_left", "wheel_right")]
         )
         self._body = self.model.body("robot").id
+        boxes = wall_boxes(map.kp)
+        self._wall_box = np.full((self.model.ngeom, 4), -1)
+        for i, box in enumerate(boxes):
+            self._wall_box[self.model.geom(f"wall{i}").id] = box
+        self._is_wall = self._wall_box[:, 0] >= 0
         self.reset(seed)
 
     # ------------------------------------------------------------------ state
@@ -293,7 +301,22 @@ class World:
             command=self._command,
             cell=self._cell(x, y),
             upright=up > UPRIGHT_MIN_Z,
+            bump=self._bump(),
         )
+
+    def _bump(self) -> tuple[float, float] | None:
+        """Where the robot touches a wall, if it does (the first such contact)."""
+        n = self.data.ncon
+        if n == 0:
+            return None
+        geoms = self.data.contact.geom[:n]
+        touching = self._is_wall[geoms]
+        if not touching.any():
+            return None
+        k = int(np.argmax(touching.any(axis=1)))
+        r0, r1, c0, c1 = self._wall_box[geoms[k][np.argmax(touching[k])]].tolist()
+        row, col = self.map.cell_of(self.data.contact.pos[k, :2]).tolist()
+        return (min(max(row, r0), r1 - 1), min(max(col, c0), c1 - 1))
 
     # ------------------------------------------------------------------ stepping
 

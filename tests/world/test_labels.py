@@ -5,7 +5,7 @@ import collections
 import numpy as np
 import pytest
 
-from swarm.world.check import stripes_map
+from swarm.world.check import patch_map, stripes_map
 from swarm.world.labels import Labeler, ratio_class
 from swarm.world.world import World
 
@@ -60,3 +60,18 @@ def test_no_samples_while_turning_or_stopped():
     for _ in range(40):
         samples += lab.update(w.step((0.0, 0.0)))
     assert samples == []
+
+
+def test_slow_ground_is_labelled_before_the_robot_leaves_the_cell():
+    w = World(patch_map("mud"), 0, seed=0)
+    obs = w.reset()
+    lab = Labeler(label_after=0.5)
+    early, given = [], []
+    for _ in range(400):                      # 20 s at 0.1 m/s: about 4 cells
+        obs = w.step((0.8, 0.8))
+        for cell, k in lab.update(obs):
+            given.append(cell)
+            if cell == tuple(obs.cell):
+                early.append(k)
+    assert early and all(k == 0.1 for k in early)
+    assert len(given) == len(set(given))     # one sample per visit, not another on leaving

@@ -37,10 +37,18 @@ def _drive_at_wall(m, face, angle_deg: float, turn: float = 0.0, dist: float = 0
     w = World(m, (fx + nx * dist, fy + ny * dist, math.atan2(hy, hx)), seed=0)
     obs = w.reset()
     cmd = (1.0, 1.0 - turn) if turn >= 0 else (1.0 + turn, 1.0)
+    bumps = 0
     for _ in range(int(round(SECONDS / w.control_period))):
         obs = w.step(cmd)
         assert obs.upright, f"tipped over at t={obs.time:.2f} s"
         assert m.kp[obs.cell] > 0, f"centre inside a wall cell {obs.cell} at t={obs.time:.2f} s"
+        if obs.bump is not None:
+            bumps += 1
+            assert m.kp[obs.bump] == 0, "a bump where there is no wall"
+            centre = m.cell_center(*obs.bump)
+            assert math.hypot(centre[0] - obs.x, centre[1] - obs.y) < 0.75, "a bump far away"
+    if turn == 0 and angle_deg < 80:
+        assert bumps > 0, "pushed a wall for 20 s and the bumper never felt it"
     x0, y0 = obs.x, obs.y
     for _ in range(int(round(BACK_SECONDS / w.control_period))):
         obs = w.step((BACK_SPEED, BACK_SPEED))
@@ -110,3 +118,9 @@ def test_wall_boxes_edge_cases():
     kp[1:3, 1:4] = 0
     kp[3, 0] = 0
     assert sorted(wall_boxes(kp).tolist()) == [[1, 3, 1, 4], [3, 4, 0, 1]]
+
+
+def test_no_bump_in_the_open():
+    w = World(load_map("bands"), 3, seed=0)
+    w.reset()
+    assert all(w.step((0.8, 0.8)).bump is None for _ in range(40))
