@@ -32,6 +32,7 @@ the stream.
 from __future__ import annotations
 
 import inspect
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -43,6 +44,8 @@ from swarm.agent.tree import Tree, check_label, check_matrix, encode_labels
 __all__ = ["EvolutionaryForest", "Member"]
 
 _CHUNK = 64  # rows of a batch learned together (OOB scores use the trees as of its start)
+_PY_WALK = 64  # (rows x trees) at most for which a Python walk beats the vectorized one
+_FEW_PAIRS = 16  # (row, tree) pairs at most that are stored by a Python loop
 
 
 @dataclass
@@ -69,6 +72,11 @@ class _Pack:
         self.leaf = np.ones(size, dtype=bool)
         self.counts = np.zeros((size, n_classes))
         self.depth = np.zeros(n_trees, dtype=np.int64)
+        # the same nodes as Python lists (feature -1 at a leaf) for a walk of a few rows
+        self.pf = [-1] * size
+        self.pt = [0.0] * size
+        self.pl = list(range(size))
+        self.pr = list(range(size))
 
 
 class EvolutionaryForest:
@@ -183,7 +191,14 @@ class EvolutionaryForest:
         self._n_seen = 0
         self._tcols: list[np.ndarray] = [np.zeros(0, np.int64) for _ in range(P)]
         self._tcls: list[np.ndarray] = [np.zeros(0, np.int64) for _ in range(P)]
+        self._lcls = np.zeros((P, 0), dtype=np.int64)  # class c's column in tree i (-1: none)
         self._pack = _Pack(P, max(max_nodes, 1) + 2, 0)
+        # split-search cache: the tree-local leaf of every reservoir sample, each leaf's best
+        # split (gain * samples) and the leaves whose samples changed since it was computed
+        self._res_leaf = np.zeros((P, R), dtype=np.int64)
+        self._best: list[dict[int, tuple]] = [{} for _ in range(P)]
+        self._dirty: list[set[int]] = [{0} for _ in range(P)]
+        self._cache_ver = [-1] * P
 
     # ------------------------------------------------------------ parameters
     def get_params(self) -> dict[str, Any]:
@@ -218,6 +233,7 @@ class EvolutionaryForest:
                 if take[i] or not tree.features:
                     tree.add_feature(name)
                     self._tcols[i] = np.append(self._tcols[i], self._fidx[name])
+                    self._invalidate(i)
         pad = len(new)
         self._res_X = np.concatenate(
             [self._res_X, np.full(self._res_X.shape[:2] + (pad,), np.nan)], axis=2
@@ -232,6 +248,8 @@ class EvolutionaryForest:
         if new:
             pk = self._pack
             pk.counts = np.concatenate([pk.counts, np.zeros((pk.counts.shape[0], len(new)))], 1)
+            pad = np.full((self.n_trees, len(new)), -1, dtype=np.int64)
+            self._lcls = np.concatenate([self._lcls, pad], 1)
 
     def _encode_y(self, y: Any, n: int) -> np.ndarray:
         if isinstance(y, np.ndarray) and y.ndim != 1:
@@ -271,19 +289,20 @@ class EvolutionaryForest:
             raise ValueError(f"x must be a dict of feature name -> number, got {type(x).__name__}")
         names = [str(k) for k in x]
         try:
-            values = np.array([float(v) for v in x.values()], dtype=np.float64)
+            values = [float(v) for v in x.values()]
         except (TypeError, ValueError) as exc:
             raise ValueError(f"feature values must be numbers: {exc}") from None
-        if not np.isfinite(values).all():
+        if not all(map(math.isfinite, values)):
             raise ValueError("features must be finite (found NaN or infinity)")
         if learn:
             self._add_features(names)
-        row = np.full((1, len(self._features)), np.nan)
+        row = [math.nan] * len(self._features)
+        fidx = self._fidx
         for name, v in zip(names, values, strict=True):
-            c = self._fidx.get(name)
+            c = fidx.get(name)
             if c is not None:
-                row[0, c] = v
-        return row
+                row[c] = v
+        return np.array([row], dtype=np.float64).reshape(1, len(row))
 
     # ------------------------------------------------------------- the pack
     def _refresh(self, i: int) -> None:
@@ -317,6 +336,10 @@ class EvolutionaryForest:
         if len(tree.classes):
             pk.counts[o : o + n, self._tcls[i]] = tree._counts[:n]
         pk.depth[i] = int(tree._depth[:n].max())
+        pk.pf[o : o + s] = np.where(pk.leaf[o : o + s], -1, f).tolist()
+        pk.pt[o : o + s] = t.tolist()
+        pk.pl[o : o + s] = (lft + o).tolist()
+        pk.pr[o : o + s] = (rgt + o).tolist()
 
     def _rebuild_pack(self, seg: int | None = None) -> None:
         seg = max(seg or 0, max(t._n for t in self._trees), self.max_nodes + 2)
@@ -359,33 +382,74 @@ class EvolutionaryForest:
             self._learn(Xg[start : start + _CHUNK], yi[start : start + _CHUNK])
         return self
 
+    def _walk_py(self, Xg: np.ndarray, trees: Sequence[int], inbag: np.ndarray | None = None):
+        """The Python walk of a few rows: packed leaf (n, len(trees)) and, for the (row, tree)
+        pairs ``inbag`` marks (over all trees), the tree-local nodes on the path."""
+        pk = self._pack
+        pf, pt, pl, pr = pk.pf, pk.pt, pk.pl, pk.pr
+        offs = [int(pk.off[i]) for i in trees]
+        flags = inbag.tolist() if inbag is not None else None
+        leaves = []
+        paths: list[tuple[int, int, list[int]]] = []
+        for r, x in enumerate(Xg.tolist()):
+            row = []
+            for i, o in zip(trees, offs, strict=True):
+                node = o
+                f = pf[node]
+                if flags is not None and flags[r][i]:
+                    path = [0]
+                    while f >= 0:
+                        node = pl[node] if x[f] <= pt[node] else pr[node]
+                        f = pf[node]
+                        path.append(node - o)
+                    paths.append((i, r, path))
+                else:
+                    while f >= 0:
+                        node = pl[node] if x[f] <= pt[node] else pr[node]
+                        f = pf[node]
+                row.append(node)
+            leaves.append(row)
+        return np.array(leaves, dtype=np.int64).reshape(len(leaves), len(offs)), paths
+
     def _learn(self, Xg: np.ndarray, yi: np.ndarray) -> None:
         n, P, a = Xg.shape[0], self.n_trees, self.fitness_rate
-        everyone = np.arange(P)
         # 2. each sample goes to k random trees
         inbag = np.zeros((n, P), dtype=bool)
         picks = np.argpartition(self._rng.random((n, P)), self.k - 1, axis=1)[:, : self.k]
         inbag[np.arange(n)[:, None], picks] = True
-        node, path = self._walk(Xg, everyone, record=True)
+        small = n * P <= _PY_WALK
+        if small:
+            node, paths = self._walk_py(Xg, range(P), inbag)
+        else:
+            node, path = self._walk(Xg, np.arange(P), record=True)
         # 3. out-of-bag fitness, F <- a F' + (1 - a) F for each OOB sample in order
         leaf_counts = self._pack.counts[node]  # (n, P, C)
         pred = np.where(leaf_counts.sum(axis=2) > 0, leaf_counts.argmax(axis=2), -1)
         correct = pred == yi[:, None]
         oob = ~inbag
-        after = np.cumsum(oob[::-1], axis=0)[::-1] - oob
-        decay = (1.0 - a) ** oob.sum(axis=0)
-        gain = (oob & correct) * (a * (1.0 - a) ** after)
-        self._fitness = decay * self._fitness + gain.sum(axis=0)
+        if n == 1:  # the same arithmetic as below, with fewer calls
+            self._fitness = np.where(
+                oob[0], (1.0 - a) * self._fitness + a * correct[0], self._fitness
+            )
+        else:
+            after = np.cumsum(oob[::-1], axis=0)[::-1] - oob
+            decay = (1.0 - a) ** oob.sum(axis=0)
+            gain = (oob & correct) * (a * (1.0 - a) ** after)
+            self._fitness = decay * self._fitness + gain.sum(axis=0)
         # 2. reservoirs and path counts of the in-bag trees
+        missing = inbag & (self._lcls[:, yi].T < 0)  # (n, P): a class new to an in-bag tree
+        if missing.any():
+            for i in np.flatnonzero(missing.any(axis=0)):
+                for c in sorted(set(yi[missing[:, i]].tolist())):
+                    self._lcls[i, c] = self._trees[i].add_class(self._classes[c])
+                    self._tcls[i] = np.append(self._tcls[i], c)
+                self._invalidate(int(i))
         trees, rows = np.nonzero(inbag.T)  # (tree, row) pairs grouped by tree
-        for i in np.unique(trees):
-            tree = self._trees[i]
-            missing = set(np.unique(yi[inbag[:, i]]).tolist()) - set(self._tcls[i].tolist())
-            for c in sorted(missing):
-                tree.add_class(self._classes[c])
-                self._tcls[i] = np.append(self._tcls[i], c)
-        self._store(rows, trees, Xg, yi)
-        self._count(path, inbag, yi)
+        self._store(rows, trees, Xg, yi, node[rows, trees] - self._pack.off[trees])
+        if small:
+            self._count_paths(paths, yi)
+        else:
+            self._count(path, inbag, yi)
         self._age += n
         self._since_mut += inbag.sum(axis=0)
         self._remember(Xg, yi)
@@ -407,18 +471,70 @@ class EvolutionaryForest:
         for _ in range(self._n_seen // period - before // period):
             self._recombine()
 
-    def _store(self, rows: np.ndarray, trees: np.ndarray, Xg: np.ndarray, yi: np.ndarray) -> None:
+    def _store(self, rows, trees, Xg: np.ndarray, yi: np.ndarray, leaves: np.ndarray) -> None:
+        """Put the (row, tree) samples into the reservoirs; ``leaves``: tree-local leaf reached."""
         R = self.reservoir_size
         if not rows.size:
+            return
+        if rows.size <= _FEW_PAIRS:
+            self._store_few(rows, trees, Xg, yi, leaves)
             return
         starts = np.r_[0, np.flatnonzero(trees[1:] != trees[:-1]) + 1]
         rank = np.arange(trees.size) - np.repeat(starts, np.diff(np.r_[starts, trees.size]))
         slot = self._res_n[trees] + rank
         full = slot >= R
-        slot[full] = self._rng.integers(0, R, size=int(full.sum()))
+        n_full = int(full.sum())
+        if n_full:
+            slot[full] = self._rng.integers(0, R, size=n_full)
+            # the evicted samples leave their leaves (an index may be stale: filtered on use)
+            evicted = self._res_leaf[trees[full], slot[full]]
+            for t, leaf in zip(trees[full].tolist(), evicted.tolist(), strict=True):
+                self._dirty[t].add(leaf)
+        for t, leaf in zip(trees.tolist(), leaves.tolist(), strict=True):
+            self._dirty[t].add(leaf)
         self._res_X[trees, slot] = Xg[rows]
         self._res_y[trees, slot] = yi[rows]
+        self._res_leaf[trees, slot] = leaves
         self._res_n = np.minimum(self._res_n + np.bincount(trees, minlength=self.n_trees), R)
+
+    def _store_few(self, rows, trees, Xg: np.ndarray, yi: np.ndarray, leaves: np.ndarray) -> None:
+        """``_store`` for a few pairs, in Python (the same slots and random draws)."""
+        R = self.reservoir_size
+        trees_l, rows_l, leaves_l = trees.tolist(), rows.tolist(), leaves.tolist()
+        fill = self._res_n.tolist()
+        slots, full = [], []
+        for q, t in enumerate(trees_l):
+            slot = fill[t]
+            fill[t] += 1
+            if slot >= R:
+                full.append(q)
+            slots.append(slot)
+        if full:
+            for q, slot in zip(
+                full, self._rng.integers(0, R, size=len(full)).tolist(), strict=True
+            ):
+                slots[q] = slot
+                self._dirty[trees_l[q]].add(int(self._res_leaf[trees_l[q], slot]))
+        for t, r, slot, leaf in zip(trees_l, rows_l, slots, leaves_l, strict=True):
+            self._dirty[t].add(leaf)
+            self._res_X[t, slot] = Xg[r]
+            self._res_y[t, slot] = yi[r]
+            self._res_leaf[t, slot] = leaf
+        self._res_n = np.minimum(np.array(fill, dtype=np.int64), R)
+
+    def _count_paths(self, paths: list[tuple[int, int, list[int]]], yi: np.ndarray) -> None:
+        """Count a few samples along their recorded paths (tree-local nodes) in tree and pack."""
+        pk = self._pack
+        y = yi.tolist()
+        C = pk.counts.shape[1]
+        offs = pk.off.tolist()
+        keys: list[int] = []
+        for i, r, path in paths:
+            c = y[r]
+            self._trees[i]._counts[path, self._lcls[i, c]] += 1.0  # a path has no repeats
+            base = offs[i] * C + c
+            keys += [base + nd * C for nd in path]
+        np.add.at(pk.counts.reshape(-1), keys, 1.0)
 
     def _count(self, path: list[np.ndarray], inbag: np.ndarray, yi: np.ndarray) -> None:
         pk = self._pack
@@ -449,31 +565,92 @@ class EvolutionaryForest:
         b = max(1, int(self.max_nodes * max(fitness, 0.0)))
         return b if b % 2 else b - 1
 
-    def _local_samples(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+    # ------------------------------------------------------ split-search cache
+    def _invalidate(self, i: int) -> None:
+        """Forget tree i's cached splits (its features or classes changed)."""
+        self._best[i] = {}
+        self._dirty[i] = set(self._trees[i].leaves().tolist())
+
+    def _sync(self, i: int) -> None:
+        """Recompute tree i's reservoir leaves if its nodes were renumbered or it is new."""
+        tree = self._trees[i]
+        if self._cache_ver[i] == tree._compactions:
+            return
         n = int(self._res_n[i])
-        X = self._res_X[i, :n][:, self._tcols[i]]
-        inv = np.full(max(len(self._classes), 1), -1, dtype=np.int64)
-        inv[self._tcls[i]] = np.arange(self._tcls[i].size)
-        y = inv[self._res_y[i, :n]]
-        keep = y >= 0
-        return X[keep], y[keep]
+        if n:
+            X = self._res_X[i, :n][:, self._tcols[i]]
+            self._res_leaf[i, :n] = tree.apply(X)
+        self._invalidate(i)
+        self._cache_ver[i] = tree._compactions
 
     def _mutate(self, i: int) -> bool:
         """Grow by the best leaf split under budget, prune least-gain nodes over it."""
         tree = self._trees[i]
         budget = self._budget(float(self._fitness[i]))
         if tree.n_nodes > budget:
-            while tree.n_nodes > budget and tree.prune():
-                pass
+            self._sync(i)
+            leaf_of = self._res_leaf[i, : int(self._res_n[i])]
+            best, dirty = self._best[i], self._dirty[i]
+            while tree.n_nodes > budget:
+                pruned = tree._prune()
+                if pruned is None:
+                    break
+                node, left, right = pruned
+                leaf_of[(leaf_of == left) | (leaf_of == right)] = node
+                best.pop(left, None)
+                best.pop(right, None)
+                dirty.add(node)
             return True
         # grow only with a split's worth of slack, so that a budget jittering with fitness does
         # not make a tree grow and prune in turn
         if tree.n_nodes + 4 <= budget and self._res_n[i] >= 2 * self.min_samples_leaf:
-            X, y = self._local_samples(i)
-            return tree._grow(
-                X, y, max_depth=self.max_depth, min_samples_leaf=self.min_samples_leaf
-            )
+            return self._grow(i)
         return False
+
+    def _grow(self, i: int) -> bool:
+        """``Tree.grow`` on the reservoir, re-searching only the leaves whose samples changed."""
+        tree = self._trees[i]
+        n = int(self._res_n[i])
+        if n < 2 or not tree.features or not tree.classes:
+            return False
+        self._sync(i)
+        X = self._res_X[i, :n][:, self._tcols[i]]
+        y = self._lcls[i, self._res_y[i, :n]]
+        if (y < 0).any():  # a sample of a class the tree lacks: search without the cache
+            keep = y >= 0
+            grown = tree._grow(
+                X[keep], y[keep], max_depth=self.max_depth, min_samples_leaf=self.min_samples_leaf
+            )
+            self._cache_ver[i] = -1
+            return grown
+        leaf_of = self._res_leaf[i, :n]
+        best, dirty = self._best[i], self._dirty[i]
+        if dirty:
+            d = np.fromiter(dirty, dtype=np.int64, count=len(dirty))
+            d = d[(d >= 0) & (d < tree._n)]
+            d = d[(tree._feature[d] == -1) & (tree._depth[d] < self.max_depth)]
+            for leaf in dirty:
+                best.pop(leaf, None)
+            dirty.clear()
+            if d.size:
+                best.update(tree._best_splits(X, y, leaf_of, d, self.min_samples_leaf, 1.0))
+        if not best:
+            return False
+        total = float(n)
+        leaf = min(best, key=lambda k: (-(best[k][0] / total), k))
+        gn, j, thr, lc, rc = best.pop(leaf)
+        if gn / total <= 1e-12:
+            best[leaf] = (gn, j, thr, lc, rc)
+            return False
+        tree._split(leaf, j, thr, lc, rc)
+        if tree._compactions != self._cache_ver[i]:
+            self._sync(i)
+            return True
+        rows = np.flatnonzero(leaf_of == leaf)
+        left, right = int(tree._left[leaf]), int(tree._right[leaf])
+        leaf_of[rows] = np.where(X[rows, j] <= thr, left, right)
+        dirty.update((left, right))
+        return True
 
     def _recombine(self) -> None:
         """The N fittest make a child from the union of their S, X and Y; the weakest leaves."""
@@ -519,6 +696,9 @@ class EvolutionaryForest:
         self._age[i] = 0
         self._since_mut[i] = 0
         self._res_n[i] = 0
+        self._lcls[i] = -1
+        self._lcls[i, tcls] = np.arange(len(tcls))
+        self._cache_ver[i] = -1  # its reservoir leaves are found at its first mutation
         self._refresh(i)
 
     # ------------------------------------------------------------ prediction
@@ -531,7 +711,10 @@ class EvolutionaryForest:
         if C == 0:
             return np.zeros((Xg.shape[0], 0))
         voters = self._voters()
-        node, _ = self._walk(Xg, voters)
+        if Xg.shape[0] * voters.size <= _PY_WALK:
+            node, _ = self._walk_py(Xg, voters.tolist())
+        else:
+            node, _ = self._walk(Xg, voters)
         c = self._pack.counts[node]  # (n, V, C)
         total = c.sum(axis=2, keepdims=True)
         w = np.maximum(self._fitness[voters], 0.0)[None, :, None] * (total > 0)
@@ -682,6 +865,9 @@ class EvolutionaryForest:
         forest._tcls = [
             np.array([forest._cidx[c] for c in t.classes], np.int64) for t in forest._trees
         ]
+        forest._lcls = np.full((P, len(forest._classes)), -1, dtype=np.int64)
+        for i, tcls in enumerate(forest._tcls):
+            forest._lcls[i, tcls] = np.arange(len(tcls))
         forest._rebuild_pack()
         return forest
 

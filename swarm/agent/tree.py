@@ -48,6 +48,11 @@ def information_gain(parent: np.ndarray, left: np.ndarray, right: np.ndarray) ->
     return entropy(parent) - (nl * entropy(left) + nr * entropy(right)) / n
 
 
+def _xlogx(x: np.ndarray) -> np.ndarray:
+    """``x * log2(x)`` of counts (0 at 0); ``n H(S) = xlogx(n) - sum xlogx(counts)``."""
+    return x * np.log2(np.maximum(x, 1.0))
+
+
 def check_matrix(X: Any, n_features: int | None = None) -> np.ndarray:
     """``X`` as a finite 2-D float64 array, or a clear ``ValueError``."""
     try:
@@ -141,6 +146,7 @@ class Tree:
         self._counts = np.zeros((capacity, len(self.classes)), dtype=np.float64)
         self._n = 1  # slots in use; slots orphaned by prune stay until the next compaction
         self._n_live = 1
+        self._compactions = 0  # renumberings so far: node indices held elsewhere are stale
 
     # ------------------------------------------------------------------ views
     @property
@@ -221,7 +227,8 @@ class Tree:
             order.append(frontier)
         return np.concatenate(order)
 
-    def _compact(self) -> None:
+    def _compact(self) -> np.ndarray:
+        """Renumber live nodes breadth-first; returns old index -> new index (-1: orphan)."""
         order = self._order()
         new_index = np.full(self._n, -1, dtype=np.int32)
         new_index[order] = np.arange(order.size, dtype=np.int32)
@@ -239,6 +246,9 @@ class Tree:
         self._right[n : self._n] = -1
         self._counts[n : self._n] = 0.0
         self._n = self._n_live = n
+        self._compactions += 1
+        self._last_map = new_index
+        return new_index
 
     def add_class(self, label: Any) -> int:
         """Add a label to this tree's classes (a zero column of counts); returns its index."""
@@ -258,7 +268,10 @@ class Tree:
         return len(self.features) - 1
 
     def _split(self, node: int, feature: int, threshold: float, lc: np.ndarray, rc: np.ndarray):
+        before = self._compactions
         self._reserve(2)
+        if self._compactions != before:  # the reservation renumbered the nodes
+            node = int(self._last_map[node])
         left, right = self._n, self._n + 1
         self._n += 2
         self._n_live += 2
@@ -345,72 +358,76 @@ class Tree:
         leaf_of: np.ndarray,
         candidates: np.ndarray,
         min_samples_leaf: int,
+        n_total: float | None = None,
     ) -> dict[int, tuple[float, int, float, np.ndarray, np.ndarray]]:
-        """Best split (weighted gain, feature, threshold, left counts, right counts) per leaf."""
+        """Best split (weighted gain, feature, threshold, left counts, right counts) per leaf.
+
+        The gain is weighted by ``|S_leaf| / n_total`` (``n_total``: rows of ``X`` by default);
+        ``n_total=1`` gives ``gain * |S_leaf|``, which a cache can weight later. One vectorized
+        pass over every candidate leaf and feature: a few dozen numpy calls whatever their number.
+        """
         n_cls = max(len(self.classes), 1)
+        if X.shape[1] == 0:
+            return {}
         cand = np.zeros(self._n, dtype=bool)
         cand[candidates] = True
         rows = np.flatnonzero(cand[leaf_of])
-        if rows.size < 2:
+        m = rows.size
+        if m < 2:
             return {}
-        n_total = float(X.shape[0])
+        n_total = float(X.shape[0]) if n_total is None else float(n_total)
+        rows = rows[np.argsort(leaf_of[rows], kind="stable")]  # grouped by leaf
         lf = leaf_of[rows]
-        yr = yi[rows]
-        onehot = np.zeros((rows.size, n_cls))
-        onehot[np.arange(rows.size), yr] = 1.0
         V = X[rows]  # (m, f)
-        m, f = V.shape
-        if f == 0:
-            return {}
-        # sort every column by (leaf, value) in one argsort: leaf rank + value scaled into [0, 1)
-        lo = np.nanmin(np.where(np.isnan(V), np.inf, V), axis=0)
-        hi = np.nanmax(np.where(np.isnan(V), -np.inf, V), axis=0)
-        span = np.where(hi > lo, hi - lo, 1.0)
-        scaled = np.where(np.isnan(V), 0.9999, (V - lo) / span * 0.999)
-        order = np.argsort(lf[:, None] + scaled, axis=0, kind="stable")  # (m, f)
-        ls = lf[order]  # (m, f)
+        # every column sorted by (leaf, value), NaN last within its leaf (lexsort is stable)
+        order = np.lexsort((V, np.broadcast_to(lf[:, None], V.shape)), axis=0)
         vs = np.take_along_axis(V, order, axis=0)
-        cum = np.cumsum(onehot[order], axis=0)  # (m, f, C)
-        new_group = np.ones((m, 1), dtype=bool)
-        srt = np.sort(lf)
-        new_group[1:, 0] = srt[1:] != srt[:-1]  # same leaf grouping in every column
-        starts = np.flatnonzero(new_group[:, 0])
-        group = np.cumsum(new_group[:, 0]) - 1
-        base = np.zeros((starts.size, f, n_cls))
+        cum = np.cumsum(yi[rows][order][..., None] == np.arange(n_cls), axis=0)  # (m, f, C)
+        first = np.ones(m, dtype=bool)
+        first[1:] = lf[1:] != lf[:-1]
+        starts = np.flatnonzero(first)
+        group = np.cumsum(first) - 1
+        ends = np.append(starts[1:], m)
+        base = np.zeros((starts.size,) + cum.shape[1:], dtype=cum.dtype)
         base[1:] = cum[starts[1:] - 1]
-        total = np.empty_like(base)
-        total[:-1] = base[1:]
-        total[-1] = cum[-1]
-        total -= base
-        g = group[:-1]
-        left = cum[:-1] - base[g]  # (m-1, f, C)
-        right = total[g] - left
-        nl = left.sum(axis=2)
-        nr = right.sum(axis=2)
-        cur, nxt = vs[:-1], vs[1:]
-        finite_cur = ~np.isnan(cur)
-        distinct = (cur < nxt) | (np.isnan(nxt) & finite_cur)
-        ok = ~new_group[1:] & distinct & finite_cur
-        ok &= (nl >= min_samples_leaf) & (nr >= min_samples_leaf)
-        pos, feat = np.nonzero(ok)
-        if not pos.size:
-            return {}
-        gi = g[pos]
-        parent = total[gi, feat]
-        lc, rc = left[pos, feat], right[pos, feat]
-        gain = information_gain(parent, lc, rc)
-        weighted = gain * (nl[pos, feat] + nr[pos, feat]) / n_total
+        total = cum[ends - 1] - base  # (leaves, f, C): the same in every column
+        left = cum - base[group]  # a split after position p: positions start..p on the left
+        right = total[group] - left
+        nl = np.arange(1, m + 1) - starts[group]
+        nr = (ends - starts)[group] - nl
+        # n H(S) = xlogx(n) - sum xlogx(counts): gain * |S| from a table of integer xlogx
+        table = _xlogx(np.arange(m + 1, dtype=np.float64))
+        parent = table[ends - starts] - table[total[:, 0]].sum(axis=1)
+        w = table[left].sum(axis=2) + table[right].sum(axis=2)  # (m, f)
+        w += (parent[group] - table[nl] - table[nr])[:, None]
+        msl = max(min_samples_leaf, 1)
+        ok = (nl >= msl) & (nr >= msl)
+        cur = vs[:-1]
+        ok_grid = np.zeros(vs.shape, dtype=bool)
+        ok_grid[:-1] = ok[:-1, None] & ~np.isnan(cur) & ((cur < vs[1:]) | np.isnan(vs[1:]))
+        w = np.where(ok_grid, np.maximum(w, 0.0) / n_total, -np.inf)  # weighted gain
         # best per leaf: highest gain, then lowest feature, then lowest position
-        pick = np.lexsort((pos, feat, -weighted, gi))
-        first = pick[np.r_[True, gi[pick][1:] != gi[pick][:-1]]]
+        gmax = np.maximum.reduceat(w, starts, axis=0)  # (leaves, f)
+        bf = gmax.argmax(axis=1)
+        top = gmax[np.arange(starts.size), bf]
+        hit = np.flatnonzero(w[np.arange(m), bf[group]] == top[group])
+        bp = hit[np.flatnonzero(np.diff(group[hit], prepend=-1))]  # first hit of each leaf
+        keep = np.isfinite(top[group[bp]])
+        bp = bp[keep]
+        if not bp.size:
+            return {}
+        bg = group[bp]
+        bf = bf[bg]
+        lo_v, hi_v = vs[bp, bf], vs[bp + 1, bf]
+        mid = (lo_v + hi_v) / 2.0
+        thr = np.where(np.isnan(hi_v), lo_v, np.where(mid < hi_v, mid, lo_v))
+        lc = left[bp, bf].astype(np.float64)
+        rc = right[bp, bf].astype(np.float64)
         out = {}
-        for q in first:
-            i, j = pos[q], feat[q]
-            lo_v, hi_v = vs[i, j], vs[i + 1, j]
-            thr = lo_v if np.isnan(hi_v) else (lo_v + hi_v) / 2.0
-            if not thr < hi_v:
-                thr = lo_v
-            out[int(ls[i, j])] = (float(weighted[q]), int(j), float(thr), lc[q], rc[q])
+        for q, (leaf, gain, j, t) in enumerate(
+            zip(lf[bp].tolist(), top[bg].tolist(), bf.tolist(), thr.tolist(), strict=True)
+        ):
+            out[leaf] = (gain, j, t, lc[q], rc[q])
         return out
 
     def _grow(
@@ -487,23 +504,28 @@ class Tree:
 
         Returns False when the tree is a single leaf.
         """
+        return self._prune() is not None
+
+    def _prune(self) -> tuple[int, int, int] | None:
+        """``prune``, returning (collapsed node, its former left, right child) or None."""
         n = self._n
         live = self._live_mask()
         internal = live & (self._feature[:n] >= 0)
         if not internal.any():
-            return False
+            return None
         nodes = np.flatnonzero(internal)
         twigs = nodes[
             (self._feature[self._left[nodes]] < 0) & (self._feature[self._right[nodes]] < 0)
         ]
         gains = self.node_gains()[twigs]
         node = int(twigs[np.lexsort((-twigs, gains))[0]])  # least gain; ties: newest node
+        kids = int(self._left[node]), int(self._right[node])
         self._feature[self._left[node]] = self._feature[self._right[node]] = -2
         self._feature[node] = -1
         self._threshold[node] = 0.0
         self._left[node] = self._right[node] = -1
         self._n_live -= 2
-        return True
+        return node, kids[0], kids[1]
 
     @classmethod
     def fit(
