@@ -20,22 +20,26 @@ class PathFollower:
     """Pure pursuit along a polyline of waypoints (x, y) in metres.
 
     ``lookahead`` is the pursuit distance; a heading error beyond ``turn_in_place`` radians turns
-    the robot on the spot first. Wheel speeds never exceed ``max_wheel_speed`` (m/s).
+    the robot on the spot until it is within ``turn_done`` radians (hysteresis, so that it does
+    not flip between turning and driving). Wheel speeds never exceed ``max_wheel_speed`` (m/s).
     """
 
     wheel_base: float
     max_wheel_speed: float
-    lookahead: float = 1.0
+    lookahead: float = 0.6
     turn_in_place: float = 1.0
+    turn_done: float = 0.3
     off_path: float = 0.0
     """Distance (m) from the robot to the path ahead at the last :meth:`command`."""
     _path: np.ndarray = None  # type: ignore[assignment]
     _index: int = 0
+    _turning: bool = False
 
     def set_path(self, waypoints: list[tuple[float, float]]) -> None:
         self._path = np.asarray(waypoints, dtype=float).reshape(-1, 2)
         self._index = 0
         self.off_path = 0.0
+        self._turning = False
 
     def command(self, x: float, y: float, yaw: float) -> tuple[float, float]:
         """Wheel surface speeds (left, right) that steer toward the lookahead point."""
@@ -46,7 +50,8 @@ class PathFollower:
         heading = math.atan2(ty - y, tx - x)
         alpha = (heading - yaw + math.pi) % (2 * math.pi) - math.pi
         v = self.max_wheel_speed
-        if abs(alpha) > self.turn_in_place:
+        self._turning = abs(alpha) > (self.turn_done if self._turning else self.turn_in_place)
+        if self._turning:
             turn = math.copysign(0.6 * v, alpha)
             return -turn, turn
         distance = max(math.hypot(tx - x, ty - y), 1e-6)
@@ -86,19 +91,22 @@ def _segment_distances(path: np.ndarray, x: float, y: float) -> np.ndarray:
 
 @dataclass
 class StuckDetector:
-    """Commanded to move but going nowhere: the robot has stayed within ``radius`` metres of one
-    spot for ``patience`` seconds of sim time while its wheels were commanded to turn."""
+    """Commanded to move but going nowhere: for ``patience`` seconds of sim time the robot has
+    stayed within ``radius`` metres of one spot and ``turn`` radians of one heading while its
+    wheels were commanded to turn (slow ground still moves it, or turns it, by more)."""
 
-    radius: float = 0.15
+    radius: float = 0.1
+    turn: float = 0.3
     patience: float = 3.0
-    _anchor: tuple[float, float, float] | None = None
+    _anchor: tuple[float, float, float, float] | None = None
 
-    def update(self, time: float, x: float, y: float, commanding: bool) -> bool:
-        if (not commanding or self._anchor is None
-                or math.hypot(x - self._anchor[1], y - self._anchor[2]) > self.radius):
-            self._anchor = (time, x, y)
+    def update(self, time: float, x: float, y: float, yaw: float, commanding: bool) -> bool:
+        a = self._anchor
+        if (not commanding or a is None or math.hypot(x - a[1], y - a[2]) > self.radius
+                or abs((yaw - a[3] + math.pi) % (2 * math.pi) - math.pi) > self.turn):
+            self._anchor = (time, x, y, yaw)
             return False
-        return time - self._anchor[0] >= self.patience
+        return time - a[0] >= self.patience
 
     def reset(self) -> None:
         self._anchor = None

@@ -31,9 +31,11 @@ from swarm.config import AgentConfig
 from swarm.world.labels import Labeler
 from swarm.world.terrain import KP_CLASSES
 
-RECOVERY_TIME = 1.0         # sim seconds of reversing after getting stuck
+RECOVERY_TIME = 5.0         # sim seconds of reversing at most after getting stuck ...
+RECOVERY_DISTANCE = 0.3     # ... or until this far (m) from where it got stuck
 OFF_PATH = 1.5              # metres off the planned path that force a replan
 REPLAN_CHANGE = 0.002       # share of cells whose believed cost changed by half that forces one
+SURPRISE_PERIOD = 0.5       # sim seconds between belief refreshes forced by surprising samples
 CLOCK_PERIOD = 0.1          # sim seconds between clock ticks sent to peers
 PROGRESS_PERIOD = 10.0      # sim seconds between progress lines
 STARTUP_WAIT = 60.0         # wall seconds to wait for the expected peers to appear
@@ -55,12 +57,14 @@ class Record:
     distance: float = 0.0
     samples: int = 0
     stuck: int = 0
+    bumps: int = 0
     replans: int = 0
     trees_sent: int = 0
     trees_received: int = 0
     trees_adopted: int = 0
     trees_culled: int = 0
     trees_rejected: int = 0
+    adoptions: list[tuple[float, float]] = field(default_factory=list)  # (sim t, unix time)
     max_lag: float = 0.0
     peer_waits: int = 0
     accuracy: list[tuple[float, float]] = field(default_factory=list)
@@ -105,6 +109,8 @@ class Agent:
                                axis=-1).reshape(-1, 2)
         self._kp = np.asarray(KP_CLASSES, dtype=float)
         self._blocked = np.zeros(self.map.shape, dtype=bool)
+        self._measured = np.full(self.map.shape, np.nan)      # the class this robot measured
+        self._believed = np.ones(self.map.shape)
         self._follower = PathFollower(wheel_base=world.wheel_base,
                                       max_wheel_speed=cfg.cruise_speed)
         self._stuck = StuckDetector()
@@ -135,8 +141,9 @@ class Agent:
         self._wait_for_peers_to_join()
         goal = 0
         command = (0.0, 0.0)
-        recover_until = -1.0
+        recover_until, backed_from = -1.0, (obs.x, obs.y)
         next_replan = next_share = next_clock = next_ckpt = next_log = next_progress = 0.0
+        next_surprise = 0.0
         last_xy = (obs.x, obs.y)
         self._refresh_belief(obs.time)
         self._replan(obs, goal)
@@ -152,12 +159,23 @@ class Agent:
             last_xy = (obs.x, obs.y)
 
             replan = False
-            self._learn(self._labeler.update(obs))
+            surprised = self._learn(self._labeler.update(obs))
+            forward = command[0] + command[1] > 0
+            if obs.bump is not None:
+                surprised |= self._on_bump(obs.bump, t)
             moving = max(abs(command[0]), abs(command[1])) > 0.1
-            if t >= recover_until and self._stuck.update(t, obs.x, obs.y, moving):
-                self._on_stuck(obs)
-                recover_until = t + RECOVERY_TIME
+            stuck = self._stuck.update(t, obs.x, obs.y, obs.yaw, moving)
+            if t >= recover_until and (stuck or (obs.bump is not None and forward)):
+                if stuck:
+                    self._on_stuck(obs)
+                recover_until, backed_from = t + RECOVERY_TIME, (obs.x, obs.y)
                 replan = True
+            elif t < recover_until and math.hypot(obs.x - backed_from[0],
+                                                  obs.y - backed_from[1]) >= RECOVERY_DISTANCE:
+                recover_until = t
+            if surprised and t >= next_surprise:
+                replan |= self._refresh_belief(t)
+                next_surprise = t + SURPRISE_PERIOD
             gx, gy = self.goals[goal]
             if math.hypot(obs.x - gx, obs.y - gy) <= cfg.goal_radius:
                 self.record.goal_times.append(round(t, 3))
@@ -198,27 +216,33 @@ class Agent:
 
     # -- learning and belief --------------------------------------------------------------
 
-    def _learn(self, samples: list[tuple[tuple[int, int], float]]) -> None:
+    def _learn(self, samples: list[tuple[tuple[int, int], float]]) -> bool:
+        """Learn from measured cells; True if one of them was not what the robot believed."""
         if not samples:
-            return
+            return False
         cells = np.array([cell for cell, _ in samples], dtype=int)
         labels = np.array([label for _, label in samples], dtype=float)
-        self._blocked[cells[labels == 0.0, 0], cells[labels == 0.0, 1]] = True
+        rows, cols = cells[:, 0], cells[:, 1]
+        self._blocked[rows[labels == 0.0], cols[labels == 0.0]] = True
         self.record.samples += len(samples)
-        if self.learns:
-            self.forest.learn_many(self.world.features(cells), labels)
+        if not self.learns:
+            return False
+        self._measured[rows, cols] = labels
+        self.forest.learn_many(self.world.features(cells), labels)
+        return bool(np.any(self._believed[rows, cols] != labels))
 
     def _on_stuck(self, obs) -> None:
-        """Mark the cell the robot pushes against as blocked (a class-0 sample) and back off."""
         self.record.stuck += 1
         self._stuck.reset()
-        reach = 0.6 * self.map.cell_size + self.world.robot_radius
-        ahead = np.array([obs.x + reach * math.cos(obs.yaw), obs.y + reach * math.sin(obs.yaw)])
-        cell = tuple(int(v) for v in self.map.cell_of(ahead))
-        if cell == tuple(obs.cell) or not self.map.in_bounds(np.array([cell]))[0]:
-            return
-        self._learn([self._labeler.blocked(cell)])
-        self.telemetry.event(obs.time, f"stuck: cell {cell} marked blocked")
+        self.telemetry.event(obs.time, f"stuck at cell {tuple(obs.cell)}: backing off")
+
+    def _on_bump(self, cell: tuple[int, int], t: float) -> bool:
+        """A wall felt by the bumper: a class-0 sample, once per cell; True if it was news."""
+        if self._blocked[cell]:
+            return False
+        self.record.bumps += 1
+        self.telemetry.event(t, f"bumped into cell {cell}: marked blocked")
+        return self._learn([self._labeler.blocked(cell)]) or True
 
     def _refresh_belief(self, t: float) -> bool:
         """Recompute every cell's crossing cost from what this robot knows now; True if it
@@ -229,12 +253,18 @@ class Agent:
             believed = np.asarray(self.map.kp, dtype=float)
         elif self.learns and self.forest.n_seen > 0:
             proba = self._belief_proba()
-            self._costs = cell_costs(proba, self._kp).reshape(self.map.shape)
             believed = self._kp[np.argmax(proba, axis=1)].reshape(self.map.shape)
+            known = ~np.isnan(self._measured)
+            believed = np.where(known, self._measured, believed)
+            with np.errstate(divide="ignore"):
+                measured_cost = 1.0 / self._measured
+            self._costs = np.where(known, measured_cost,
+                                   cell_costs(proba, self._kp).reshape(self.map.shape))
             self.telemetry.belief(t, (proba @ self._kp).reshape(self.map.shape))
         else:
             self._costs = np.ones(self.map.shape)
             believed = np.ones(self.map.shape)
+        self._believed = believed
         self._costs = with_clearance(np.where(self._blocked, np.inf, self._costs))
         self.record.accuracy.append((round(t, 3), round(truth.belief_accuracy(self.map, believed),
                                                        4)))
@@ -320,6 +350,7 @@ class Agent:
         self._seen_trees.add(key)
         if self.forest.adopt(tree, origin=str(offer.get("origin") or offer.get("sender"))):
             self.record.trees_adopted += 1
+            self.record.adoptions.append((round(t, 3), round(wallclock.time(), 3)))
             self.telemetry.event(t, f"adopted a tree from {offer.get('origin')}")
 
     def _wait_for_peers_to_join(self) -> None:

@@ -31,6 +31,17 @@ def test_turns_in_place_when_facing_away():
     assert left == -right != 0
 
 
+def test_turning_in_place_has_hysteresis():
+    f = PathFollower(wheel_base=0.4, max_wheel_speed=1.0, turn_in_place=1.0, turn_done=0.3)
+    f.set_path([(0, 0), (0, 5)])                       # the path heads +y
+    left, right = f.command(0.0, 0.0, 1.5708 - 1.2)    # 1.2 rad off: turn on the spot
+    assert left == -right
+    left, right = f.command(0.0, 0.0, 1.5708 - 0.6)    # 0.6 rad off: keep turning
+    assert left == -right
+    left, right = f.command(0.0, 0.0, 1.5708 - 0.2)    # within 0.3 rad: drive
+    assert left > 0 and right > 0
+
+
 def test_off_path_is_the_distance_to_the_path_ahead():
     f = PathFollower(wheel_base=0.4, max_wheel_speed=1.0)
     f.set_path([(0, 0), (10, 0)])
@@ -44,12 +55,14 @@ def test_off_path_is_the_distance_to_the_path_ahead():
 
 
 def test_stuck_detector_needs_patience_and_commanded_motion():
-    s = StuckDetector(radius=0.1, patience=1.0)
-    assert not any(s.update(t * 0.1, 0.0, 0.001 * t, True) for t in range(10))
-    assert s.update(1.0, 0.0, 0.01, True)          # a second within 0.1 m, wheels turning
+    s = StuckDetector(radius=0.1, turn=0.3, patience=1.0)
+    assert not any(s.update(t * 0.1, 0.0, 0.001 * t, 0.0, True) for t in range(10))
+    assert s.update(1.0, 0.0, 0.01, 0.0, True)          # a second in place, wheels turning
     s.reset()
-    assert not s.update(2.0, 0.0, 0.0, True)
-    assert not s.update(3.5, 0.5, 0.0, True)       # moved away: a new anchor
-    assert not s.update(5.0, 0.5, 0.0, False)      # not commanded: not stuck
-    assert not s.update(5.5, 0.5, 0.0, True)
-    assert s.update(6.5, 0.55, 0.0, True)
+    assert not s.update(2.0, 0.0, 0.0, 0.0, True)
+    assert not s.update(3.5, 0.5, 0.0, 0.0, True)       # moved away: a new anchor
+    assert not s.update(5.0, 0.5, 0.0, 0.0, False)      # not commanded: not stuck
+    assert not s.update(5.5, 0.5, 0.0, 0.0, True)
+    assert not s.update(6.5, 0.5, 0.0, 0.5, True)       # turning on the spot is going somewhere
+    assert not s.update(7.0, 0.5, 0.0, 0.6, True)
+    assert s.update(7.6, 0.52, 0.0, 0.6, True)
