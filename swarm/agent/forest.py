@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm.agent.tree import Tree, check_label, check_matrix, encode_labels
+from swarm.agent.tree import Tree, check_label, check_matrix, encode_labels, split_search
 
 __all__ = ["EvolutionaryForest", "Member"]
 
@@ -455,17 +455,25 @@ class EvolutionaryForest:
         self._remember(Xg, yi)
         before = self._n_seen
         self._n_seen += n
-        # 5. directed mutation
-        for i in np.flatnonzero(self._since_mut >= self.mutation_period):
-            steps = int(self._since_mut[i] // self.mutation_period)
-            self._since_mut[i] %= self.mutation_period
-            changed = False
-            for _ in range(steps):
-                if not self._mutate(i):
-                    break
-                changed = True
-            if changed:
-                self._refresh(i)
+        # 5. directed mutation, in rounds: each round searches the changed leaves of every tree
+        # still growing at once (trees mutate independently, so the order does not matter)
+        due = np.flatnonzero(self._since_mut >= self.mutation_period).tolist()
+        steps = {i: int(self._since_mut[i] // self.mutation_period) for i in due}
+        self._since_mut[due] %= self.mutation_period
+        changed = set()
+        while due:
+            if len(due) > 1:
+                self._prefetch(due)
+            again = []
+            for i in due:
+                if self._mutate(i):
+                    changed.add(i)
+                    steps[i] -= 1
+                    if steps[i]:
+                        again.append(i)
+            due = again
+        for i in sorted(changed):
+            self._refresh(i)
         # 4. recombination
         period = self.recombination_period
         for _ in range(self._n_seen // period - before // period):
@@ -607,6 +615,69 @@ class EvolutionaryForest:
             return self._grow(i)
         return False
 
+    def _prefetch(self, due: list[int]) -> None:
+        """Search the changed leaves of all trees about to grow in one vectorized pass.
+
+        Trees mutate independently (no randomness), so filling their caches together gives the
+        splits each ``_grow`` would find alone; a tree's columns are padded with NaN (never split)
+        and its classes are the forest's (zero columns do not change a gain).
+        """
+        S = 1 << 24  # group id = tree * S + leaf
+        parts = []
+        for i in due:
+            tree = self._trees[i]
+            n = int(self._res_n[i])
+            budget = self._budget(float(self._fitness[i]))
+            if not (tree.n_nodes + 4 <= budget and n >= max(2, 2 * self.min_samples_leaf)):
+                continue
+            if not tree.features or not tree.classes:
+                continue
+            self._sync(i)
+            dirty = self._dirty[i]
+            if not dirty or (self._lcls[i, self._res_y[i, :n]] < 0).any():
+                continue
+            d = self._live_dirty(i)
+            leaf_of = self._res_leaf[i, :n]
+            rows = np.flatnonzero(np.isin(leaf_of, d))
+            if rows.size:
+                rows = rows[np.argsort(leaf_of[rows], kind="stable")]
+                parts.append((i, rows, leaf_of[rows]))
+        if not parts:
+            return
+        width = max(self._tcols[i].size for i, _, _ in parts)
+        m = sum(rows.size for _, rows, _ in parts)
+        V = np.full((m, width), np.nan)
+        y = np.empty(m, dtype=np.int64)
+        group = np.empty(m, dtype=np.int64)
+        at = 0
+        for i, rows, leaves in parts:
+            cols = self._tcols[i]
+            V[at : at + rows.size, : cols.size] = self._res_X[i, rows][:, cols]
+            y[at : at + rows.size] = self._res_y[i, rows]
+            group[at : at + rows.size] = i * S + leaves
+            at += rows.size
+        found = split_search(V, y, group, len(self._classes), self.min_samples_leaf)
+        if found is None:
+            return
+        g, gain_n, j, thr, lc, rc = found
+        for q, (gg, gn, jj, t) in enumerate(
+            zip(g.tolist(), gain_n.tolist(), j.tolist(), thr.tolist(), strict=True)
+        ):
+            i, leaf = divmod(gg, S)
+            tcls = self._tcls[i]
+            self._best[i][leaf] = (gn, jj, t, lc[q][tcls], rc[q][tcls])
+
+    def _live_dirty(self, i: int) -> np.ndarray:
+        """Tree i's changed leaves that may split (live, above max_depth); clears the marks."""
+        tree, best, dirty = self._trees[i], self._best[i], self._dirty[i]
+        d = np.fromiter(dirty, dtype=np.int64, count=len(dirty))
+        d = d[(d >= 0) & (d < tree._n)]
+        d = d[(tree._feature[d] == -1) & (tree._depth[d] < self.max_depth)]
+        for leaf in dirty:
+            best.pop(leaf, None)
+        dirty.clear()
+        return d
+
     def _grow(self, i: int) -> bool:
         """``Tree.grow`` on the reservoir, re-searching only the leaves whose samples changed."""
         tree = self._trees[i]
@@ -626,12 +697,7 @@ class EvolutionaryForest:
         leaf_of = self._res_leaf[i, :n]
         best, dirty = self._best[i], self._dirty[i]
         if dirty:
-            d = np.fromiter(dirty, dtype=np.int64, count=len(dirty))
-            d = d[(d >= 0) & (d < tree._n)]
-            d = d[(tree._feature[d] == -1) & (tree._depth[d] < self.max_depth)]
-            for leaf in dirty:
-                best.pop(leaf, None)
-            dirty.clear()
+            d = self._live_dirty(i)
             if d.size:
                 best.update(tree._best_splits(X, y, leaf_of, d, self.min_samples_leaf, 1.0))
         if not best:

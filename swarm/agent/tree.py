@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Tree", "TreeFormatError", "entropy", "information_gain"]
+__all__ = ["Tree", "TreeFormatError", "entropy", "information_gain", "split_search"]
 
 
 class TreeFormatError(ValueError):
@@ -51,6 +51,67 @@ def information_gain(parent: np.ndarray, left: np.ndarray, right: np.ndarray) ->
 def _xlogx(x: np.ndarray) -> np.ndarray:
     """``x * log2(x)`` of counts (0 at 0); ``n H(S) = xlogx(n) - sum xlogx(counts)``."""
     return x * np.log2(np.maximum(x, 1.0))
+
+
+def split_search(
+    V: np.ndarray, y: np.ndarray, group: np.ndarray, n_cls: int, min_samples_leaf: int
+):
+    """The best split of every group of rows (rows sorted by ``group``), or None if none splits.
+
+    Returns arrays (group id, gain * |S_group|, column, threshold, left counts, right counts),
+    one entry per group that has a valid split: highest gain, then lowest column, then lowest
+    threshold. A split puts at least ``min_samples_leaf`` rows on each side and falls between
+    two distinct finite values (NaN goes right); an all-NaN column never splits. One
+    vectorized pass over the (position x column) grid, a few dozen numpy calls in all.
+    """
+    m = V.shape[0]
+    if m < 2 or V.shape[1] == 0:
+        return None
+    # every column sorted by (group, value), NaN last within its group (lexsort is stable)
+    order = np.lexsort((V, np.broadcast_to(group[:, None], V.shape)), axis=0)
+    vs = np.take_along_axis(V, order, axis=0)
+    cum = np.cumsum(y[order][..., None] == np.arange(n_cls), axis=0)  # (m, f, C)
+    first = np.ones(m, dtype=bool)
+    first[1:] = group[1:] != group[:-1]
+    starts = np.flatnonzero(first)
+    gpos = np.cumsum(first) - 1
+    ends = np.append(starts[1:], m)
+    base = np.zeros((starts.size,) + cum.shape[1:], dtype=cum.dtype)
+    base[1:] = cum[starts[1:] - 1]
+    total = cum[ends - 1] - base  # (groups, f, C): the same in every column
+    left = cum - base[gpos]  # a split after position p: the group's positions up to p go left
+    right = total[gpos] - left
+    nl = np.arange(1, m + 1) - starts[gpos]
+    nr = (ends - starts)[gpos] - nl
+    # n H(S) = xlogx(n) - sum xlogx(counts), from a table of xlogx of integers
+    table = _xlogx(np.arange(m + 1, dtype=np.float64))
+    parent = table[ends - starts] - table[total[:, 0]].sum(axis=1)
+    w = table[left].sum(axis=2) + table[right].sum(axis=2)  # (m, f)
+    w += (parent[gpos] - table[nl] - table[nr])[:, None]
+    msl = max(min_samples_leaf, 1)
+    ok = (nl >= msl) & (nr >= msl)
+    cur, nxt = vs[:-1], vs[1:]
+    valid = np.zeros(vs.shape, dtype=bool)
+    valid[:-1] = ok[:-1, None] & ~np.isnan(cur) & ((cur < nxt) | np.isnan(nxt))
+    w = np.where(valid, np.maximum(w, 0.0), -np.inf)  # gain * |S_group|
+    gmax = np.maximum.reduceat(w, starts, axis=0)  # (groups, f)
+    bf = gmax.argmax(axis=1)  # first maximum: lowest column
+    top = gmax[np.arange(starts.size), bf]
+    hit = np.flatnonzero(w[np.arange(m), bf[gpos]] == top[gpos])
+    head = np.ones(hit.size, dtype=bool)
+    head[1:] = gpos[hit[1:]] != gpos[hit[:-1]]
+    bp = hit[head]  # first hit of each group: lowest position
+    bp = bp[np.isfinite(top[gpos[bp]])]
+    if not bp.size:
+        return None
+    bg = gpos[bp]
+    bf = bf[bg]
+    lo_v, hi_v = vs[bp, bf], vs[bp + 1, bf]
+    mid = (lo_v + hi_v) / 2.0
+    thr = np.where(np.isnan(hi_v), lo_v, np.where(mid < hi_v, mid, lo_v))
+    lc = left[bp, bf].astype(np.float64)
+    rc = right[bp, bf].astype(np.float64)
+    return group[starts[bg]], top[bg], bf, thr, lc, rc
 
 
 def check_matrix(X: Any, n_features: int | None = None) -> np.ndarray:
@@ -377,57 +438,15 @@ class Tree:
             return {}
         n_total = float(X.shape[0]) if n_total is None else float(n_total)
         rows = rows[np.argsort(leaf_of[rows], kind="stable")]  # grouped by leaf
-        lf = leaf_of[rows]
-        V = X[rows]  # (m, f)
-        # every column sorted by (leaf, value), NaN last within its leaf (lexsort is stable)
-        order = np.lexsort((V, np.broadcast_to(lf[:, None], V.shape)), axis=0)
-        vs = np.take_along_axis(V, order, axis=0)
-        cum = np.cumsum(yi[rows][order][..., None] == np.arange(n_cls), axis=0)  # (m, f, C)
-        first = np.ones(m, dtype=bool)
-        first[1:] = lf[1:] != lf[:-1]
-        starts = np.flatnonzero(first)
-        group = np.cumsum(first) - 1
-        ends = np.append(starts[1:], m)
-        base = np.zeros((starts.size,) + cum.shape[1:], dtype=cum.dtype)
-        base[1:] = cum[starts[1:] - 1]
-        total = cum[ends - 1] - base  # (leaves, f, C): the same in every column
-        left = cum - base[group]  # a split after position p: positions start..p on the left
-        right = total[group] - left
-        nl = np.arange(1, m + 1) - starts[group]
-        nr = (ends - starts)[group] - nl
-        # n H(S) = xlogx(n) - sum xlogx(counts): gain * |S| from a table of integer xlogx
-        table = _xlogx(np.arange(m + 1, dtype=np.float64))
-        parent = table[ends - starts] - table[total[:, 0]].sum(axis=1)
-        w = table[left].sum(axis=2) + table[right].sum(axis=2)  # (m, f)
-        w += (parent[group] - table[nl] - table[nr])[:, None]
-        msl = max(min_samples_leaf, 1)
-        ok = (nl >= msl) & (nr >= msl)
-        cur = vs[:-1]
-        ok_grid = np.zeros(vs.shape, dtype=bool)
-        ok_grid[:-1] = ok[:-1, None] & ~np.isnan(cur) & ((cur < vs[1:]) | np.isnan(vs[1:]))
-        w = np.where(ok_grid, np.maximum(w, 0.0) / n_total, -np.inf)  # weighted gain
-        # best per leaf: highest gain, then lowest feature, then lowest position
-        gmax = np.maximum.reduceat(w, starts, axis=0)  # (leaves, f)
-        bf = gmax.argmax(axis=1)
-        top = gmax[np.arange(starts.size), bf]
-        hit = np.flatnonzero(w[np.arange(m), bf[group]] == top[group])
-        bp = hit[np.flatnonzero(np.diff(group[hit], prepend=-1))]  # first hit of each leaf
-        keep = np.isfinite(top[group[bp]])
-        bp = bp[keep]
-        if not bp.size:
-            return {}
-        bg = group[bp]
-        bf = bf[bg]
-        lo_v, hi_v = vs[bp, bf], vs[bp + 1, bf]
-        mid = (lo_v + hi_v) / 2.0
-        thr = np.where(np.isnan(hi_v), lo_v, np.where(mid < hi_v, mid, lo_v))
-        lc = left[bp, bf].astype(np.float64)
-        rc = right[bp, bf].astype(np.float64)
+        found = split_search(X[rows], yi[rows], leaf_of[rows], n_cls, min_samples_leaf)
         out = {}
-        for q, (leaf, gain, j, t) in enumerate(
-            zip(lf[bp].tolist(), top[bg].tolist(), bf.tolist(), thr.tolist(), strict=True)
+        if found is None:
+            return out
+        leaf, gain_n, j, t, lc, rc = found
+        for q, (k, g, jj, tt) in enumerate(
+            zip(leaf.tolist(), (gain_n / n_total).tolist(), j.tolist(), t.tolist(), strict=True)
         ):
-            out[leaf] = (gain, j, t, lc[q], rc[q])
+            out[k] = (g, jj, tt, lc[q], rc[q])
         return out
 
     def _grow(
