@@ -114,7 +114,8 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     agent = sub.add_parser("agent", parents=[common], help="run one robot (one process)")
     agent.add_argument("--robot", type=int, help="robot index 0..7: its start and goals")
     agent.add_argument("--swarm-id", default="local", help="swarm this robot belongs to")
-    agent.add_argument("--zenoh-mode", default="peer", choices=("peer", "client"))
+    agent.add_argument("--zenoh-mode", choices=("peer", "client"),
+                       help="default: the mode in --zenoh-config, else peer")
     agent.add_argument("--listen", default="", help="zenoh endpoints to listen on, comma-separated")
     agent.add_argument("--connect", default="", help="zenoh endpoints to connect to, "
                        "comma-separated")
@@ -181,12 +182,26 @@ def _mesh(args: argparse.Namespace, agent_id: str):
     from swarm.exchange.mesh import Mesh
 
     try:
-        config = MeshConfig(swarm_id=args.swarm_id, agent_id=agent_id, mode=args.zenoh_mode,
+        config = MeshConfig(swarm_id=args.swarm_id, agent_id=agent_id,
+                            mode=args.zenoh_mode or _file_mode(args.zenoh_config),
                             listen=args.listen, connect=args.connect,
                             config_file=args.zenoh_config)
     except ValueError as exc:
         raise CliError(f"mesh: {exc}") from None
     return Mesh(config)
+
+
+def _file_mode(path: str | None) -> str:
+    """The mode a zenoh config file sets (peer without a file or a mode in it)."""
+    if path is None:
+        return "peer"
+    import zenoh
+
+    try:
+        mode = json.loads(zenoh.Config.from_file(path).get_json("mode") or "null")
+    except (zenoh.ZError, ValueError) as exc:
+        raise CliError(f"--zenoh-config {path}: {exc}") from None
+    return mode if mode in ("peer", "client") else "peer"
 
 
 def _run_launch(args: argparse.Namespace) -> int:
