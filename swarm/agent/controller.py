@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+WINDOW = 16     # waypoints ahead searched for the nearest segment (paths are many cells long)
+
 
 @dataclass
 class PathFollower:
@@ -26,7 +28,7 @@ class PathFollower:
 
     wheel_base: float
     max_wheel_speed: float
-    lookahead: float = 0.6
+    lookahead: float = 0.35
     turn_in_place: float = 1.0
     turn_done: float = 0.3
     off_path: float = 0.0
@@ -63,7 +65,7 @@ class PathFollower:
 
     def _advance(self, x: float, y: float) -> None:
         """Move the index to the nearest segment ahead (never back)."""
-        distances = _segment_distances(self._path[self._index:], x, y)
+        distances = _segment_distances(self._path[self._index:self._index + WINDOW], x, y)
         nearest = int(np.argmin(distances))
         self.off_path = float(distances[nearest])
         self._index += nearest

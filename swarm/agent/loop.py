@@ -35,6 +35,7 @@ RECOVERY_TIME = 5.0         # sim seconds of reversing at most after getting stu
 RECOVERY_DISTANCE = 0.3     # ... or until this far (m) from where it got stuck
 OFF_PATH = 1.5              # metres off the planned path that force a replan
 REPLAN_CHANGE = 0.002       # share of cells whose believed cost changed by half that forces one
+FOREST_LOG_PERIOD = 1.0     # sim seconds between forest statistics logged to rerun
 SURPRISE_PERIOD = 0.5       # sim seconds between belief refreshes forced by surprising samples
 CLOCK_PERIOD = 0.1          # sim seconds between clock ticks sent to peers
 PROGRESS_PERIOD = 10.0      # sim seconds between progress lines
@@ -111,6 +112,8 @@ class Agent:
         self._blocked = np.zeros(self.map.shape, dtype=bool)
         self._measured = np.full(self.map.shape, np.nan)      # the class this robot measured
         self._believed = np.ones(self.map.shape)
+        self._knowledge: tuple[int, ...] = ()      # what the belief was last computed from
+        self._next_forest_log = 0.0
         self._follower = PathFollower(wheel_base=world.wheel_base,
                                       max_wheel_speed=cfg.cruise_speed)
         self._stuck = StuckDetector()
@@ -212,6 +215,7 @@ class Agent:
                               "terminated" if self._stop else "time_limit")
         if self.gossip is not None and self.learns:
             self._publish(self.record.sim_time)
+        self._knowledge = ()
         self._refresh_belief(self.record.sim_time)
 
     # -- learning and belief --------------------------------------------------------------
@@ -247,6 +251,10 @@ class Agent:
     def _refresh_belief(self, t: float) -> bool:
         """Recompute every cell's crossing cost from what this robot knows now; True if it
         changed enough to replan (a wall appeared or went, or a cell's cost changed by half)."""
+        knowledge = (self.forest.n_seen, self.record.trees_adopted, int(self._blocked.sum()))
+        if knowledge == self._knowledge:
+            return False
+        self._knowledge = knowledge
         previous = self._costs
         if self.cfg.mode == "oracle":
             self._costs = truth.oracle_costs(self.map)
@@ -422,7 +430,10 @@ class Agent:
         self.telemetry.pose(obs.time, obs.x, obs.y, obs.yaw)
         if self.gossip is not None:
             self.gossip.publish_pose(obs.time, obs.x, obs.y, obs.yaw)
-        stats = self.forest.stats() if self.learns and self.recording else []
+        if not (self.learns and self.recording) or obs.time < self._next_forest_log:
+            return
+        self._next_forest_log = obs.time + FOREST_LOG_PERIOD
+        stats = self.forest.stats()
         if stats:
             fitness = [s["fitness"] for s in stats]
             size = float(np.mean([s["nodes"] for s in stats]))
