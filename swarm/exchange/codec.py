@@ -24,6 +24,7 @@ swarm.exchange.codec.DecodeError: [version] unsupported wire version 9
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -145,7 +146,7 @@ def encode_trees(sender: str, seq: int, sim_time: float, offers: list[dict[str, 
     message = _header("trees", sender, seq, sim_time)
     message["trees"] = records = [tree_record(offer) for offer in offers]
     try:  # the receiver's rules, applied at the sender so that a bad tree fails here
-        read_records(records)
+        read_records(records, build=False)
     except DecodeError as exc:
         raise ValueError(f"cannot encode trees: {exc}") from None
     return _pack(message)
@@ -252,11 +253,12 @@ def _number(container: dict[str, Any], name: str) -> float:
     return float(value)
 
 
-def read_records(records: Any) -> list[dict[str, Any]]:
-    """Validate the ``trees`` array of a bundle; return offers ``{"tree", "fitness", ...}``.
+def read_records(records: Any, build: bool = True) -> list[dict[str, Any]]:
+    """Validate the ``trees`` array of a bundle; return offers ``{"tree", "fitness", ...}``
+    (or, with ``build=False``, only validate and return ``[]``).
 
-    The numeric checks run once over the concatenated arrays of all trees (a handful of numpy
-    calls per bundle, not per tree): decode time is dominated by msgpack, not by validation.
+    The numeric checks run once over the concatenated arrays of all trees (a fixed handful of
+    numpy calls per bundle, not per tree), so their cost hardly grows with the bundle.
     """
     if not isinstance(records, list) or not records:
         raise DecodeError("malformed", "a tree bundle needs a non-empty 'trees' array")
@@ -268,28 +270,43 @@ def read_records(records: Any) -> list[dict[str, Any]]:
             heads.append(_read_head(record))
         except DecodeError as exc:
             raise DecodeError(exc.reason, f"tree {i}: {exc.text}") from None
-    sizes = np.array([head[0] for head in heads], dtype=np.intp)
-    n_features = np.array([len(head[1]["tree"]["features"]) for head in heads], dtype=np.intp)
-    arrays = {
-        name: np.frombuffer(b"".join(r[name]["data"] for r in records), dtype=dtype).astype(
-            dtype[1:]
-        )
-        for name, (dtype, _) in TREE_ARRAYS.items()
-    }
-    _check_forest(arrays, sizes, n_features)
+    # one writable buffer for the int arrays and one for the float arrays of all trees
+    # (bytearray: frombuffer needs no extra copy to be writable)
+    join = bytearray().join
+    ints = np.frombuffer(
+        join([r[name]["data"] for name in ("feature", "left", "right") for r in records]), _INT
+    ).reshape(3, -1)
+    floats = np.frombuffer(
+        join([r[name]["data"] for name in ("threshold", "counts") for r in records]), _FLOAT
+    )
+    feature, left, right = ints
+    n_nodes = feature.shape[0]
+    threshold, counts = floats[:n_nodes], floats[n_nodes:]
+    _check_forest(ints, floats, n_nodes, heads)
+    if not build:
+        return []
     offers = []
     node = cell = 0
-    for n, head in zip(sizes.tolist(), heads, strict=True):
-        offer = head[1]
+    for n, offer in heads:
         tree = offer["tree"]
-        for name in ("feature", "threshold", "left", "right"):
-            tree[name] = arrays[name][node : node + n]
+        end = node + n
+        tree["feature"] = feature[node:end]
+        tree["threshold"] = threshold[node:end]
+        tree["left"] = left[node:end]
+        tree["right"] = right[node:end]
         width = len(tree["classes"])
-        tree["counts"] = arrays["counts"][cell : cell + n * width].reshape(n, width)
-        node += n
+        tree["counts"] = counts[cell : cell + n * width].reshape(n, width)
+        node = end
         cell += n * width
         offers.append(offer)
     return offers
+
+
+#: (name, dtype, itemsize, is the 2-d counts array) of each array of a tree record
+_ARRAY_SPECS = tuple(
+    (name, dtype, int(dtype[-1]), ndim == 2) for name, (dtype, ndim) in TREE_ARRAYS.items()
+)
+_LABEL_TYPES = {int, str, float}
 
 
 def _read_head(record: Any) -> tuple[int, dict[str, Any]]:
@@ -309,35 +326,35 @@ def _read_head(record: Any) -> tuple[int, dict[str, Any]]:
     classes = record.get("classes")
     if not isinstance(classes, list):
         raise DecodeError("malformed", "'classes' must be an array")
-    if len(classes) > MAX_CLASSES:
-        raise DecodeError("limit", f"{len(classes)} classes, over {MAX_CLASSES}")
+    width = len(classes)
+    if width > MAX_CLASSES:
+        raise DecodeError("limit", f"{width} classes, over {MAX_CLASSES}")
     label_types = set(map(type, classes))  # exact types: bool (a subclass of int) is refused
-    if not label_types <= {int, str, float}:
+    if not label_types <= _LABEL_TYPES:
         raise DecodeError("malformed", "class labels must be integers, strings or floats")
     if float in label_types and not all(map(math.isfinite, filter(_is_float, classes))):
         raise DecodeError("invalid", "class labels must be finite")
-    if len(set(classes)) != len(classes):
+    if len(set(classes)) != width:
         raise DecodeError("invalid", "class labels must be unique")
     wire_feature = record.get("feature")
     shape = wire_feature.get("shape") if isinstance(wire_feature, dict) else None
-    if not (isinstance(shape, list) and len(shape) == 1 and isinstance(shape[0], int)):
+    if not (isinstance(shape, list) and len(shape) == 1 and type(shape[0]) is int):
         raise DecodeError("malformed", "array 'feature' must have a shape [n]")
     n = shape[0]
     if not 1 <= n <= MAX_NODES:
         raise DecodeError("limit", f"a tree has 1..{MAX_NODES} nodes, got {n}")
-    for name, (dtype, ndim) in TREE_ARRAYS.items():
-        expected = [n, len(classes)] if ndim == 2 else [n]
+    flat, table = [n], [n, width]
+    for name, dtype, itemsize, is_table in _ARRAY_SPECS:
         wire = record.get(name)
         if not isinstance(wire, dict):
             raise DecodeError("malformed", f"array '{name}' must be a map")
         if wire.get("dtype") != dtype:
             raise DecodeError("malformed", f"array '{name}' must have dtype {dtype!r}")
+        expected = table if is_table else flat
         if wire.get("shape") != expected:
             raise DecodeError("invalid", f"array '{name}' must have shape {expected}")
         data = wire.get("data")
-        if not isinstance(data, bytes) or len(data) != n * (expected[-1] if ndim == 2 else 1) * int(
-            dtype[-1]
-        ):
+        if type(data) is not bytes or len(data) != (n * width if is_table else n) * itemsize:
             raise DecodeError("invalid", f"array '{name}' must hold exactly {expected} {dtype}")
     tree = {"features": features, "classes": classes}
     return n, {"tree": tree, "fitness": fitness, "origin": origin, "age": age}
@@ -349,53 +366,97 @@ def _is_float(value: Any) -> bool:
 
 #: the number of true values: a fast C call, where ndarray.any/all go through Python wrappers
 _count = np.count_nonzero
+_min = np.minimum.reduce
+_max = np.maximum.reduce
+_isfinite = np.isfinite
 
 
-def _check_forest(arrays: dict[str, np.ndarray], sizes: np.ndarray, n_features: np.ndarray) -> None:
+def _check_forest(
+    ints: np.ndarray, floats: np.ndarray, n_nodes: int, heads: list[tuple[int, dict[str, Any]]]
+) -> None:
     """Every tree is a real binary tree rooted at its node 0: children after parents and inside
     the tree, one parent each, depth <= MAX_DEPTH, features in range, finite numbers.
 
-    Written for few numpy calls per bundle (their fixed cost dominates on small bundles).
+    ``ints``: (3, N) feature, left, right of all trees' N nodes, concatenated (child indices
+    local to each tree); ``floats``: the N thresholds, then all counts. Written for a small,
+    fixed number of whole-array numpy calls per bundle (their fixed cost dominates): no per-tree
+    loop, no gathering of the internal nodes. Each step says which rule of docs/wire.md it is.
     """
-    if _count(~np.isfinite(arrays["threshold"])):
-        raise DecodeError("invalid", "thresholds must be finite")
-    counts = arrays["counts"]
-    if counts.size and (_count(~np.isfinite(counts)) or np.minimum.reduce(counts) < 0.0):
+    if _count(_isfinite(floats)) != floats.shape[0]:
+        if _count(_isfinite(floats[:n_nodes])) != n_nodes:
+            raise DecodeError("invalid", "thresholds must be finite")
         raise DecodeError("invalid", "counts must be finite and >= 0")
-    feature, left, right = arrays["feature"], arrays["left"], arrays["right"]
-    n_trees = sizes.shape[0]
-    starts = np.cumsum(sizes) - sizes  # global index of each tree's root
-    tree_of = np.repeat(np.arange(n_trees), sizes)
-    leaf = feature == -1
-    # a leaf has left == right == -1 (-1 & x == -1 only for x == -1); internal nodes' children
-    # are checked to be > their parent's index >= 0 below, so they are never -1
-    if _count((left & right)[leaf] != -1):
-        raise DecodeError("invalid", "a leaf has feature == left == right == -1, others have none")
-    if np.minimum.reduce(feature) < -1 or _count(feature >= n_features[tree_of]):
+    if floats.shape[0] > n_nodes and _min(floats[n_nodes:]) < 0.0:
+        raise DecodeError("invalid", "counts must be finite and >= 0")
+    sizes = [head[0] for head in heads]
+    n_features = [len(head[1]["tree"]["features"]) for head in heads]
+    n_trees = len(sizes)
+    feature, children = ints[0], ints[1:]
+    if _min(feature) < -1:
         raise DecodeError("invalid", "feature index out of range")
-    internal = np.flatnonzero(~leaf)
-    owner = tree_of[internal]
-    if _count(2 * np.bincount(owner, minlength=n_trees) != sizes - 1):
+    if n_trees > 1:  # small per-tree arrays, made once (numpy calls on lists are slow)
+        size = np.array(sizes)
+        starts = list(itertools.accumulate(sizes, initial=0))[:-1]
+        first_keys = np.array([s + t + 1 for t, s in enumerate(starts)])  # see (4) below
+    if min(n_features) == max(n_features):
+        out_of_range = _max(feature) >= n_features[0]
+    else:
+        out_of_range = _count(feature >= np.array(n_features).repeat(size))
+    if out_of_range:
+        raise DecodeError("invalid", "feature index out of range")
+    internal = feature >= 0  # the others are leaves (feature == -1)
+    n_internal = int(_count(internal))
+    if 2 * n_internal != n_nodes - n_trees:
         raise DecodeError("invalid", "a tree of n nodes needs (n - 1) / 2 internal nodes")
-    if internal.size == 0:
-        return
-    local = internal - starts[owner]
-    owners = np.concatenate((owner, owner))
-    children = np.concatenate((left[internal], right[internal]))
-    parents = np.concatenate((local, local))
-    if _count(children <= parents) or _count(children >= sizes[owners]):
+    node = np.arange(n_nodes)  # global index of each node
+    if n_trees == 1:
+        start: Any = 0
+        local = node
+    else:
+        start = np.array(starts).repeat(size)  # each node's tree's root
+        local = node - start  # each node's index in its tree
+    # (1) both children after their parent (c > i >= 0) at exactly the internal nodes; at a leaf
+    # both are <= its index, and (2) leaves them no value but -1: there must be 2 * leaves -1s
+    # (none at internal nodes, by (1))
+    if _count((children > local) != internal):
         raise DecodeError("invalid", "every child index must be after its parent's and < n")
-    # n - 1 child links, all distinct, none a root (local index >= 1): exactly one parent each
-    children += starts[owners]
-    if np.maximum.reduce(np.bincount(children)) > 1:
+    if _count(children == -1) != 2 * (n_nodes - n_internal):
+        raise DecodeError("invalid", "a leaf has feature == left == right == -1, others have none")
+    # (3) children inside their tree
+    if n_trees == 1:
+        beyond = _max(children, axis=None) >= n_nodes
+    else:
+        beyond = _count(children >= size.repeat(size))
+    if beyond:
+        raise DecodeError("invalid", "every child index must be after its parent's and < n")
+    # (4) all 2m child links distinct. With (1) and (3), tree t's links are distinct local
+    # indices in 1..n_t - 1, so 2 m_t <= n_t - 1; 2m == N - trees (checked above) makes every
+    # one an equality: every non-root node has exactly one parent, every tree is one tree.
+    # Link keys: node c of tree t -> start_t + t + 1 + c, so a leaf's -1 goes to start_t + t,
+    # the tree's "null" key, and key - (t + 1) is the node's global index.
+    if n_trees == 1:
+        shift: Any = 1
+        nulls: Any = 0
+    else:
+        shift = first_keys.repeat(size)
+        nulls = first_keys - 1
+    keys = children + shift
+    links = np.bincount(keys.ravel(), minlength=n_nodes + n_trees)
+    links[nulls] = 0
+    if _max(links) > 1:
         raise DecodeError("invalid", "every non-root node must have exactly one parent")
-    if np.maximum.reduce(sizes) > 2 * MAX_DEPTH + 1:  # a tree of depth d has at least 2d + 1 nodes
-        parent = np.arange(feature.shape[0])  # a root is its own parent
-        parent[children] = np.concatenate((internal, internal))
-        _check_depth(parent, starts[tree_of])
+    if max(sizes) > 2 * MAX_DEPTH + 1:  # a tree of depth d has at least 2d + 1 nodes
+        # by key, each node's parent, by default itself (so a root is its own parent)
+        parent = np.arange(n_nodes + n_trees)
+        if n_trees > 1:
+            parent -= np.arange(1, n_trees + 1).repeat(size + 1)
+        else:
+            parent -= 1
+        parent[keys] = node  # the leaves' writes land on the null keys, never read
+        _check_depth(parent[local + shift], start)  # by node
 
 
-def _check_depth(parent: np.ndarray, root: np.ndarray) -> None:
+def _check_depth(parent: np.ndarray, root: np.ndarray | int) -> None:
     """Depth <= MAX_DEPTH iff every node's MAX_DEPTH-th ancestor is its root (pointer doubling)."""
     ancestor = parent
     for _ in range(MAX_DEPTH.bit_length() - 1):

@@ -350,3 +350,50 @@ def test_fuzz_structured_tampering(data):
     array[index] = data.draw(st.integers(-3, 40) if array.dtype.kind == "i" else st.floats())
     set_array(record, name, array)
     decode_or_named_error(pack(message))
+
+
+def reference_tree_ok(tree) -> bool:
+    """docs/wire.md's tree rules, node by node in plain Python (the vectorized checks' oracle)."""
+    feature, left, right = (list(map(int, tree[k])) for k in ("feature", "left", "right"))
+    n, parents = len(feature), [0] * len(feature)
+    for i in range(n):
+        if feature[i] == -1:
+            if left[i] != -1 or right[i] != -1:
+                return False
+            continue
+        if not 0 <= feature[i] < len(tree["features"]):
+            return False
+        for c in (left[i], right[i]):
+            if not i < c < n:
+                return False
+            parents[c] += 1
+    if parents[0] != 0 or any(p != 1 for p in parents[1:]):
+        return False
+    depth = [0] * n
+    for i in range(n):
+        if feature[i] != -1:
+            depth[left[i]] = depth[right[i]] = depth[i] + 1
+    return max(depth) <= codec.MAX_DEPTH
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.data())
+def test_vectorized_checks_agree_with_the_reference(data):
+    """Multi-tree bundles with random edits to the structure arrays: decode accepts exactly the
+    bundles whose every tree the plain-Python reference accepts."""
+    sizes = data.draw(st.lists(st.sampled_from([1, 3, 7, 21, 131]), min_size=1, max_size=4))
+    trees = [random_tree(RNG, n) for n in sizes]
+    if data.draw(st.booleans()):
+        trees.append(chain(codec.MAX_DEPTH + data.draw(st.integers(0, 1))))
+    for _ in range(data.draw(st.integers(0, 2))):
+        tree = trees[data.draw(st.integers(0, len(trees) - 1))]
+        name = data.draw(st.sampled_from(["feature", "left", "right"]))
+        array = np.array(tree[name], np.int32)
+        array[data.draw(st.integers(0, array.size - 1))] = data.draw(st.integers(-2, 140))
+        tree[name] = array
+    expected = all(map(reference_tree_ok, trees))
+    message = raw_bundle(*trees)
+    if expected:
+        assert len(decode(pack(message)).offers) == len(trees)
+    else:
+        assert reason_of(pack(message)) in {"invalid", "limit"}
