@@ -8,7 +8,9 @@ else valid random trees. Both processes run on this machine, so one-way latency 
 the system-wide monotonic clock: the sender stamps its send time (ours: the bundle's sim_time;
 raw: an 8-byte attachment), the receiver subtracts it from its arrival time. "Ours" runs from
 before ``publish_trees`` (encode included) to ``take_trees`` returning the decoded offers in the
-receiver's own thread; "raw" from before ``session.put`` to zenoh's callback. The clock-tick row
+receiver's own thread; "raw" from before ``session.put`` of the same bytes to a thread woken by
+zenoh's callback, which copies the payload out (the same hand-off as the mesh's; the figure at the
+callback itself is printed too). The clock-tick row
 shows the mesh's own path (publisher, callback, inbox, wake-up of the receiving loop, decode) with
 a message too small for the codec to matter. Targets: 20-tree decode < 1 ms; ours <= 1.5x raw p50.
 """
@@ -20,7 +22,9 @@ import json
 import struct
 import subprocess
 import sys
+import threading
 import time
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -95,12 +99,31 @@ def codec_figures(trees: list[dict]) -> dict:
 def receiver(listen: str, connect: str) -> None:
     """Child process: take bundles over the mesh and raw puts; print JSON figures at the end."""
     raw: dict[int, list[float]] = {n: [] for n in (0, *SIZES)}  # 0: clock-sized messages
+    raw_cb: dict[int, list[float]] = {n: [] for n in (0, *SIZES)}  # at zenoh's callback
     done = []
+    raw_queue: deque = deque()
+    raw_ready = threading.Event()
 
     def on_raw(sample: zenoh.Sample) -> None:
+        # like the mesh: the callback copies the payload out and hands it to a waiting thread
         now = time.monotonic()
         n, sent = struct.unpack("<Id", sample.attachment.to_bytes())
-        raw[n].append(now - sent)
+        raw_cb[n].append(now - sent)
+        raw_queue.append((n, sent, sample.payload.to_bytes()))
+        raw_ready.set()
+
+    def raw_loop() -> None:
+        while not done:
+            if not raw_ready.wait(0.2):
+                continue
+            raw_ready.clear()
+            now = time.monotonic()
+            while raw_queue:
+                n, sent, _ = raw_queue.popleft()
+                raw[n].append(now - sent)
+
+    raw_thread = threading.Thread(target=raw_loop, daemon=True)
+    raw_thread.start()
 
     config = MeshConfig(swarm_id=SWARM, agent_id="rx", listen=[listen], connect=[connect],
                         rate_limit=1e6, rate_burst=1e6, queue_size=4096)  # fmt: skip
@@ -130,8 +153,10 @@ def receiver(listen: str, connect: str) -> None:
             for sent, n in bundles.items():
                 ours[n].append(now - sent)
         counters = mesh.counters()
+        raw_thread.join()
         del subs
-    print(json.dumps({"ours": ours, "raw": raw, "flood": flood, "counters": counters}), flush=True)
+    result = {"ours": ours, "raw": raw, "raw_cb": raw_cb, "flood": flood, "counters": counters}
+    print(json.dumps(result), flush=True)
 
 
 # -------------------------------------------------------------------------------------- sender
@@ -197,6 +222,7 @@ def run(count: int, seconds: float) -> None:
     for n in (0, *SIZES):
         ours = np.array(result["ours"][str(n)]) * 1e6
         raw = np.array(result["raw"][str(n)]) * 1e6
+        raw_cb = np.median(result["raw_cb"][str(n)]) * 1e6
         p50o, p99o = np.percentile(ours, [50, 99])
         p50r, p99r = np.percentile(raw, [50, 99])
         if n == 0:
@@ -210,7 +236,8 @@ def run(count: int, seconds: float) -> None:
                      f"{(p50o - codec_us) / p50r:.2f}x")  # fmt: skip
         print(f"  {what:24s} ours {p50o:6.0f} / {p99o:6.0f} (n={len(ours)}), "
               f"raw zenoh {p50r:5.0f} / {p99r:5.0f} (n={len(raw)}): "
-              f"ours/raw at p50 {p50o / p50r:.2f}x{extra}")  # fmt: skip
+              f"ours/raw at p50 {p50o / p50r:.2f}x{extra}; "
+              f"raw at its callback {raw_cb:.0f}")  # fmt: skip
     arrivals = np.array(result["flood"])
     if arrivals.size > 5:
         bundles = arrivals.size / 5
