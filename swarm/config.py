@@ -116,7 +116,7 @@ class AgentConfig(_Section):
     share_trees: int = 3               # how many of the fittest trees go in a bundle
     lag_bound: float = 1.0             # never run more sim seconds ahead of the slowest live peer
     checkpoint_period: float = 5.0     # sim seconds between forest checkpoints
-    telemetry_period: float = 0.25     # sim seconds between rerun logs
+    telemetry_period: float = 0.5      # sim seconds between rerun logs
     forest: dict[str, Any] = field(default_factory=dict)   # EvolutionaryForest hyperparameters
 
     def check(self) -> None:

@@ -10,7 +10,7 @@ True
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -36,9 +36,11 @@ class PathFollower:
     _path: np.ndarray = None  # type: ignore[assignment]
     _index: int = 0
     _turning: bool = False
+    _points: list[tuple[float, float]] = field(default_factory=list)
 
     def set_path(self, waypoints: list[tuple[float, float]]) -> None:
         self._path = np.asarray(waypoints, dtype=float).reshape(-1, 2)
+        self._points = [(float(px), float(py)) for px, py in self._path]
         self._index = 0
         self.off_path = 0.0
         self._turning = False
@@ -64,31 +66,33 @@ class PathFollower:
         return left / scale, right / scale
 
     def _advance(self, x: float, y: float) -> None:
-        """Move the index to the nearest segment ahead (never back)."""
-        distances = _segment_distances(self._path[self._index:self._index + WINDOW], x, y)
-        nearest = int(np.argmin(distances))
-        self.off_path = float(distances[nearest])
+        """Move the index to the nearest segment ahead (never back), within ``WINDOW`` points."""
+        points = self._points[self._index:self._index + WINDOW]
+        distances = _segment_distances(points, x, y)
+        nearest = min(range(len(distances)), key=distances.__getitem__)
+        self.off_path = distances[nearest]
         self._index += nearest
 
     def _target(self, x: float, y: float) -> tuple[float, float]:
         """First point of the path ahead at least ``lookahead`` away, else the path's end."""
-        rest = self._path[self._index + 1:]
-        if len(rest) == 0:
-            return tuple(self._path[-1])
-        far = np.hypot(rest[:, 0] - x, rest[:, 1] - y) >= self.lookahead
-        return tuple(rest[int(np.argmax(far))] if far.any() else rest[-1])
+        for px, py in self._points[self._index + 1:]:
+            if math.hypot(px - x, py - y) >= self.lookahead:
+                return px, py
+        return self._points[-1]
 
 
-def _segment_distances(path: np.ndarray, x: float, y: float) -> np.ndarray:
-    """Distance from (x, y) to each segment path[i] -> path[i+1] (or to the one point)."""
+def _segment_distances(path: list[tuple[float, float]], x: float, y: float) -> list[float]:
+    """Distance from (x, y) to each segment path[i] -> path[i+1] (or to the one point).
+
+    Plain floats: the window is a few points, where numpy's per-call cost would dominate."""
     if len(path) == 1:
-        return np.hypot(path[:, 0] - x, path[:, 1] - y)
-    a, b = path[:-1], path[1:]
-    ab = b - a
-    t = np.clip(((x - a[:, 0]) * ab[:, 0] + (y - a[:, 1]) * ab[:, 1])
-                / np.maximum((ab**2).sum(axis=1), 1e-12), 0.0, 1.0)
-    px, py = a[:, 0] + t * ab[:, 0], a[:, 1] + t * ab[:, 1]
-    return np.hypot(px - x, py - y)
+        return [math.hypot(path[0][0] - x, path[0][1] - y)]
+    out = []
+    for (ax, ay), (bx, by) in zip(path, path[1:]):
+        dx, dy = bx - ax, by - ay
+        t = min(max(((x - ax) * dx + (y - ay) * dy) / max(dx * dx + dy * dy, 1e-12), 0.0), 1.0)
+        out.append(math.hypot(ax + t * dx - x, ay + t * dy - y))
+    return out
 
 
 @dataclass

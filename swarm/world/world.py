@@ -304,8 +304,8 @@ class World:
             bump=self._bump(),
         )
 
-    def _bump(self) -> tuple[float, float] | None:
-        """Where the robot touches a wall, if it does (the first such contact)."""
+    def _bump(self) -> tuple[int, int] | None:
+        """The wall cell the robot touches, if it does (at its first such contact)."""
         n = self.data.ncon
         if n == 0:
             return None
@@ -355,7 +355,8 @@ class World:
 
     def _instability_warnings(self) -> int:
         """MuJoCo's count of bad qpos/qvel/qacc events (it resets the data when one happens)."""
-        return int(self.data.warning.number[_INSTABILITY].sum())
+        number = self.data.warning.number
+        return int(number[_INSTABILITY[0]] + number[_INSTABILITY[1]] + number[_INSTABILITY[2]])
 
     # ------------------------------------------------------------------ sensing
 
