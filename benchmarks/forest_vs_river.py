@@ -4,10 +4,13 @@ Run by hand (river is in the `bench` extra):
 
     .venv/bin/python benchmarks/forest_vs_river.py [--sea 20000] [--terrain 20000] [--long 200000]
 
-For every stream it prints test-then-train accuracy, samples per second (predict + learn) and the
-model's size (pickled bytes) after the stream, all from one run; then the forest's traced memory
-at 100k and 200k samples of a long SEA stream. Figures depend on the machine and its load: compare
-the columns of one run, not runs.
+For every stream it prints test-then-train accuracy, samples per second (predict + learn), the
+throughput as a multiple of ARF(10)'s on the same stream in the same run, and the model's size
+(pickled bytes) after the stream; then early accuracy (prequential over the first 100 and 300
+samples of the terrain stream, mean of 5 terrain seeds: the robot agent learns from only a few
+hundred samples, a few per control tick); then the forest's traced memory at every 50k samples
+of a long SEA stream. Figures depend on the machine and its load: compare the columns of one
+run, not runs.
 """
 
 from __future__ import annotations
@@ -60,16 +63,19 @@ def terrain(n: int, seed: int = 3):
     ]
 
 
-def run_one(model, data):
+def run_one(model, data, hits=None):
     ok = 0
     t0 = time.perf_counter()
     for x, y in data:
-        ok += model.predict_one(x) == y
+        hit = model.predict_one(x) == y
+        ok += hit
+        if hits is not None:
+            hits.append(bool(hit))
         model.learn_one(x, y)
     return ok / len(data), len(data) / (time.perf_counter() - t0)
 
 
-def run_batch(model, data, batch=32):
+def run_batch(model, data, batch=32, hits=None):
     keys = list(data[0][0])
     X = np.array([[x.get(k, 0.0) for k in keys] for x, _ in data], dtype=float)
     y = np.array([v for _, v in data])
@@ -77,9 +83,38 @@ def run_batch(model, data, batch=32):
     t0 = time.perf_counter()
     for s in range(0, len(X), batch):
         pred = model.predict_many(X[s : s + batch])
-        ok += int((pred == y[s : s + batch]).sum()) if pred[0] is not None else 0
+        hit = pred == y[s : s + batch] if pred[0] is not None else np.zeros(len(pred), bool)
+        ok += int(hit.sum())
+        if hits is not None:
+            hits.extend(hit.tolist())
         model.learn_many(X[s : s + batch], y[s : s + batch])
     return ok / len(X), len(X) / (time.perf_counter() - t0)
+
+
+def early_accuracy(n_seeds: int = 5, marks=(100, 300)) -> None:
+    """Prequential accuracy over the first samples of the terrain stream, mean over seeds."""
+    learners = {
+        "EF learn_one": (lambda: EvolutionaryForest(seed=0), run_one),
+        "EF learn_many(4)": (
+            lambda: EvolutionaryForest(seed=0),
+            lambda m, d, hits: run_batch(m, d, 4, hits),
+        ),
+        "EF learn_many(32)": (lambda: EvolutionaryForest(seed=0), run_batch),
+        "ARF(10)": (lambda: forest.ARFClassifier(n_models=10, seed=0), run_one),
+    }
+    if terrain(10) is None:
+        return
+    print()
+    print(f"Early accuracy on the terrain stream (first samples, mean of {n_seeds} seeds)")
+    print("| learner | " + " | ".join(f"first {k}" for k in marks) + " |")
+    print("|---|" + "---:|" * len(marks))
+    for lname, (make, run) in learners.items():
+        accs = np.zeros(len(marks))
+        for seed in range(n_seeds):
+            hits: list[bool] = []
+            run(make(), terrain(max(marks), seed=100 + seed), hits=hits)
+            accs += [np.mean(hits[:k]) for k in marks]
+        print(f"| {lname} | " + " | ".join(f"{a / n_seeds:.3f}" for a in accs) + " |", flush=True)
 
 
 def main() -> None:
@@ -118,10 +153,14 @@ def main() -> None:
             )
 
     print()
-    print("| stream | learner | prequential accuracy | samples/s | model size (KB, pickled) |")
-    print("|---|---|---:|---:|---:|")
+    print("| stream | learner | prequential accuracy | samples/s | x ARF(10) | model size (KB) |")
+    print("|---|---|---:|---:|---:|---:|")
+    arf = {sname: sps for sname, lname, _, sps, _ in rows if lname == "ARF(10)"}
     for sname, lname, acc, sps, size in rows:
-        print(f"| {sname} | {lname} | {acc:.4f} | {sps:,.0f} | {size:,.0f} |")
+        ratio = sps / arf[sname]
+        print(f"| {sname} | {lname} | {acc:.4f} | {sps:,.0f} | {ratio:.2f} | {size:,.0f} |")
+
+    early_accuracy()
 
     if args.long:
         data = sea_drift(args.long, seed=11)

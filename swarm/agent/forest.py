@@ -638,7 +638,9 @@ class EvolutionaryForest:
                 continue
             d = self._live_dirty(i)
             leaf_of = self._res_leaf[i, :n]
-            rows = np.flatnonzero(np.isin(leaf_of, d))
+            wanted = np.zeros(tree._n, dtype=bool)
+            wanted[d] = True
+            rows = np.flatnonzero(wanted[leaf_of])
             if rows.size:
                 rows = rows[np.argsort(leaf_of[rows], kind="stable")]
                 parts.append((i, rows, leaf_of[rows]))

@@ -253,3 +253,40 @@ def test_hyperparameters_are_the_constructor():
     assert EvolutionaryForest(**params).get_params() == params
     with pytest.raises(ValueError):
         EvolutionaryForest(n_trees=4, k=4)
+
+
+def test_split_cache_matches_a_full_search():
+    """Each tree's cached leaf splits, brought up to date, are those of a fresh search."""
+    f = EvolutionaryForest(seed=6, n_trees=8, k=3, reservoir_size=64, max_nodes=31)
+    X, y = stream(4, 1500)
+    checked = 0
+    for start in range(0, 1500, 30):
+        if start % 90 == 0:  # learn_one and batches both
+            for x, label in zip(X[start : start + 30], y[start : start + 30], strict=True):
+                f.learn_one({str(j): float(v) for j, v in enumerate(x)}, int(label))
+        else:
+            f.learn_many(X[start : start + 30], y[start : start + 30])
+        for i, tree in enumerate(f._trees):
+            if f._cache_ver[i] != tree._compactions:
+                continue  # renumbered since: the next mutation recomputes everything
+            n = int(f._res_n[i])
+            X_local = f._res_X[i, :n][:, f._tcols[i]]
+            y_local = f._lcls[i, f._res_y[i, :n]]
+            leaf_of = f._res_leaf[i, :n]
+            np.testing.assert_array_equal(leaf_of, tree.apply(X_local))
+            changed = f._live_dirty(i)
+            if changed.size:
+                found = tree._best_splits(X_local, y_local, leaf_of, changed, f.min_samples_leaf, 1)
+                f._best[i].update(found)
+            leaves = tree.leaves()
+            leaves = leaves[tree._depth[leaves] < f.max_depth]
+            full = tree._best_splits(X_local, y_local, leaf_of, leaves, f.min_samples_leaf, 1)
+            assert set(f._best[i]) == set(full)
+            for leaf, (gain, j, thr, lc, rc) in full.items():
+                c_gain, c_j, c_thr, c_lc, c_rc = f._best[i][leaf]
+                assert (c_j, c_thr) == (j, thr)
+                assert c_gain == pytest.approx(gain, rel=1e-9, abs=1e-9)
+                np.testing.assert_array_equal(c_lc, lc)
+                np.testing.assert_array_equal(c_rc, rc)
+            checked += 1
+    assert checked > 100

@@ -142,3 +142,23 @@ def test_bad_input():
         Tree.fit(np.array([[0.0], [1.0]]), [[0], [1]])
     with pytest.raises(ValueError):
         Tree.fit(np.zeros((3, 1)), [0, 1])
+
+
+def test_split_after_compaction_splits_the_chosen_leaf():
+    # prune a grown tree to its root (orphaned slots stay), then grow until a split has to
+    # compact the arrays first: the split must land on the leaf that was chosen
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(400, 2))
+    y = np.digitize(X[:, 0] + 0.5 * X[:, 1], np.linspace(-2, 2, 12))
+    tree = Tree.fit(X, y, max_nodes=31)
+    while tree.prune():
+        pass
+    assert tree.n_nodes == 1
+    grown = 0
+    while tree.grow(X, y, min_samples_leaf=2) and grown < 40:
+        grown += 1
+        d = tree.to_dict()
+        assert d["feature"].shape == (tree.n_nodes,)  # every counted node is reachable
+        Tree.from_dict(d)
+    assert grown > 15
+    assert tree._compactions >= 1
