@@ -318,8 +318,15 @@ def _counts(text: str | None) -> tuple[int, ...] | None:
         raise CliError(f"--robots: expected comma-separated integers, got {text!r}") from None
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a bad argument is one line (``swarm <command>: error: ...``), exit code 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="swarm", description=__doc__)
+    parser = _Parser(prog="swarm", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_map_commands(sub)
     _add_router_command(sub)
