@@ -122,7 +122,15 @@ def main() -> None:
     ap.add_argument("--sea", type=int, default=20_000)
     ap.add_argument("--terrain", type=int, default=20_000)
     ap.add_argument("--long", type=int, default=200_000)
+    ap.add_argument("--streams", action=argparse.BooleanOptionalAction, default=True)
     args = ap.parse_args()
+    if args.streams:
+        compare(args)
+    if args.long:
+        long_memory(args.long)
+
+
+def compare(args) -> None:
 
     streams = {
         "Bananas": list(datasets.Bananas()),
@@ -162,8 +170,11 @@ def main() -> None:
 
     early_accuracy()
 
-    if args.long:
-        data = sea_drift(args.long, seed=11)
+
+def long_memory(n: int) -> None:
+    """Traced memory of the forest along a long SEA stream (flat once reservoirs are full)."""
+    if n:
+        data = sea_drift(n, seed=11)
         X = np.array([[x[k] for k in sorted(x)] for x, _ in data], dtype=float)
         y = np.array([v for _, v in data])
         model = EvolutionaryForest(seed=0)
@@ -172,15 +183,15 @@ def main() -> None:
         t0 = time.perf_counter()
         for s in range(0, len(X), 256):
             model.learn_many(X[s : s + 256], y[s : s + 256])
-            done = s + 256
-            if done % 50_000 == 0 or done >= len(X):
+            done = min(s + 256, len(X))
+            if done // 50_000 > s // 50_000 or done >= len(X):  # crossed a multiple of 50k
                 marks[done] = tracemalloc.get_traced_memory()
         elapsed = time.perf_counter() - t0
         tracemalloc.stop()
         print()
         print(
-            f"EvolutionaryForest on a {args.long:,}-sample SEA stream, learn_many(256), "
-            f"{args.long / elapsed:,.0f} samples/s under tracemalloc"
+            f"EvolutionaryForest on a {n:,}-sample SEA stream, learn_many(256), "
+            f"{n / elapsed:,.0f} samples/s under tracemalloc"
         )
         print("| samples | traced memory now (KB) | traced peak so far (KB) |")
         print("|---:|---:|---:|")

@@ -27,6 +27,13 @@ Reservoirs are "biased": once full, a new sample replaces a random one, so a res
 tree's recent samples (exponentially fading) and the forest follows drift. Memory is
 O(n_trees * reservoir_size * n_features + n_trees * max_nodes * n_classes), whatever the length of
 the stream.
+
+Speed without changing what is learned: the forest keeps the leaf every reservoir sample reaches
+and each leaf's best split; a grow re-searches only the leaves whose samples changed since (a
+sample arrived or was evicted, the leaf is new, the tree gained a feature or class) and finds the
+split a full search would. The trees due to grow at one step are searched in one vectorized pass.
+A few rows (``learn_one``, the agent's small batches, ``predict_one``) walk the trees in Python
+over list mirrors of the packed arrays, which costs less than numpy's per-call overhead.
 """
 
 from __future__ import annotations
