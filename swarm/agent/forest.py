@@ -14,7 +14,10 @@ All six steps of the paper's algorithm, per learned sample (or batch of samples)
 5. directed mutation: every ``mutation_period`` samples a tree received, its node budget is
    ``max_nodes * F``; under budget it grows by its best leaf split, over budget it prunes its nodes
    of least gain until within budget;
-6. prediction is the fitness-weighted soft vote of the ``n_voters`` fittest trees.
+6. prediction is the fitness-weighted soft vote of the ``n_voters`` fittest trees, class by
+   class among the trees that have seen the class (a tree that never saw a class, like one
+   adopted from a robot that never met that ground, or a local one before a peer's arrived, is
+   ignorant of it, not evidence against it; then the votes are normalised over classes).
 
 Features are named. ``learn_one(x: dict, y)`` takes names from the dict keys; a missing feature is
 NaN internally and goes right at every split on it; a new name is added to the forest and to each
@@ -794,6 +797,10 @@ class EvolutionaryForest:
         total = c.sum(axis=2, keepdims=True)
         w = np.maximum(self._fitness[voters], 0.0)[None, :, None] * (total > 0)
         votes = (c / np.where(total > 0, total, 1.0) * w).sum(axis=1)
+        # a tree votes on a class only if it has seen it: not knowing is not evidence against
+        knows = self._pack.counts[self._pack.off[voters]] > 0  # (V, C), from each root's counts
+        weight = (w[:, :, 0:1] * knows[None]).sum(axis=1)      # (n, C)
+        votes = np.where(weight > 0, votes / np.where(weight > 0, weight, 1.0), 0.0)
         s = votes.sum(axis=1, keepdims=True)
         return np.where(s > 0, votes / np.where(s > 0, s, 1.0), 1.0 / C)
 
@@ -834,7 +841,8 @@ class EvolutionaryForest:
         ]
 
     def score_tree(self, tree: Tree) -> float | None:
-        """Accuracy of ``tree`` on the recent-sample buffer (None if the buffer is empty)."""
+        """Accuracy of ``tree`` on the recent-sample buffer, over the samples of classes the tree
+        knows (as its vote counts only there); None if there are none to judge it on."""
         if self._buf_n == 0 or not tree.classes:
             return None if self._buf_n == 0 else 0.0
         cols = [self._fidx.get(f, -1) for f in tree.features]
@@ -847,7 +855,11 @@ class EvolutionaryForest:
         pred = np.where(counts.sum(axis=1) > 0, counts.argmax(axis=1), -1)
         labels = [self._cidx.get(c, -1) for c in tree.classes]
         mapped = np.array(labels + [-2], dtype=np.int64)[pred]
-        return float((mapped == self._buf_y[: self._buf_n]).mean())
+        y = self._buf_y[: self._buf_n]
+        known = np.isin(y, [i for i, n in zip(labels, tree._counts[0]) if i >= 0 and n > 0])
+        if not known.any():
+            return None
+        return float((mapped[known] == y[known]).mean())
 
     def adopt(self, tree: Tree | dict, origin: str, fitness: float | None = None) -> bool:
         """Let a tree from elsewhere compete; True if it entered the population.

@@ -290,3 +290,26 @@ def test_split_cache_matches_a_full_search():
                 np.testing.assert_array_equal(c_rc, rc)
             checked += 1
     assert checked > 100
+
+
+def test_adopted_knowledge_adds_to_what_the_receiver_knows():
+    """Robot A has seen classes 0 and 1, robot B classes 0 and 2: after B adopts A's fittest
+    trees it recognises class 1 too, and still recognises its own class 2."""
+    rng = np.random.default_rng(0)
+    centres = np.array([[0.2, 0.2], [0.8, 0.2], [0.2, 0.8]])
+
+    def draw(classes, n):
+        y = rng.choice(classes, n)
+        return centres[y] + 0.07 * rng.standard_normal((n, 2)), y
+
+    a, b = EvolutionaryForest(seed=1), EvolutionaryForest(seed=2)
+    for _ in range(10):
+        a.learn_many(*draw([0, 1], 16))
+        b.learn_many(*draw([0, 2], 16))
+    X1, y1 = draw([1], 300)
+    X2, y2 = draw([2], 300)
+    assert (b.predict_many(X1) == y1).mean() == 0.0
+    adopted = sum(b.adopt(m.tree, origin="a", fitness=m.fitness) for m in a.fittest(3))
+    assert adopted >= 1
+    assert (b.predict_many(X1) == y1).mean() > 0.8
+    assert (b.predict_many(X2) == y2).mean() > 0.8
