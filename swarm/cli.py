@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from pathlib import Path
 
@@ -335,9 +336,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command in ("launch", "demo", "experiment"):
+        signal.signal(signal.SIGTERM, _interrupt)   # stop the agents started, as on Ctrl-C
     try:
         return int(args.run(args) or 0)
     except CliError as exc:

@@ -60,7 +60,8 @@ def trial_key(trial: dict[str, Any]) -> str:
     return f"{trial['map']}-{trial['robots']}-{trial['mode']}-{trial['trial']}-{trial['seed']}"
 
 
-def run_trial(trial: dict[str, Any], protocol: Protocol, out: Path) -> dict[str, Any]:
+def run_trial(trial: dict[str, Any], protocol: Protocol, out: Path,
+              cancel: threading.Event | None = None) -> dict[str, Any]:
     """Launch one trial's robots and reduce their records to one line."""
     folder = out / "trials" / trial_key(trial)
     swarm_id = "exp-" + trial_key(trial).replace(":", "_")
@@ -68,7 +69,7 @@ def run_trial(trial: dict[str, Any], protocol: Protocol, out: Path) -> dict[str,
                   "time_limit": protocol.time_limit, "config": protocol.config, "quiet": True}
     started = time.monotonic()
     code, records = launch(trial["robots"], agent_args, folder, swarm_id, echo=False,
-                           timeout=TRIAL_TIMEOUT)
+                           timeout=TRIAL_TIMEOUT, cancel=cancel)
     return reduce_trial(trial, code, records, protocol.time_limit,
                         wall=time.monotonic() - started)
 
@@ -113,8 +114,12 @@ def run(protocol: Protocol, out: Path, jobs: int | None = None, echo: bool = Tru
         print(f"{total} trials, {len(done)} already done, {len(todo)} to run, {jobs} at a time; "
               f"records in {results_path}", flush=True)
 
+    cancel = threading.Event()
+
     def one(trial: dict[str, Any]) -> None:
-        record = run_trial(trial, protocol, out)
+        record = run_trial(trial, protocol, out, cancel)
+        if cancel.is_set():
+            return                     # stopped, not failed: it runs again on resume
         with lock:
             with results_path.open("a") as f:
                 f.write(json.dumps(record) + "\n")
@@ -125,8 +130,15 @@ def run(protocol: Protocol, out: Path, jobs: int | None = None, echo: bool = Tru
                           sum(r["status"] != "ok" for r in finished))
 
     with ThreadPoolExecutor(max_workers=jobs) as pool:
-        for future in [pool.submit(one, t) for t in todo]:
-            future.result()
+        futures = [pool.submit(one, t) for t in todo]
+        try:
+            for future in futures:
+                future.result()
+        except BaseException:
+            cancel.set()               # stop the running trials' agents, drop the queued ones
+            for future in futures:
+                future.cancel()
+            raise
     return load(results_path)
 
 

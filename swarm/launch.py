@@ -52,8 +52,10 @@ def launch(
     rerun: str = "",
     echo: bool = True,
     timeout: float | None = None,
+    cancel: threading.Event | None = None,
 ) -> tuple[int, list[dict[str, Any]]]:
-    """Run a swarm to the end; returns (exit code, the agents' records)."""
+    """Run a swarm to the end (or until ``timeout`` wall seconds, or ``cancel`` is set: then its
+    agents are stopped and it counts as failed); returns (exit code, the agents' records)."""
     out.mkdir(parents=True, exist_ok=True)
     endpoints = local_endpoints(robots)
     agents: list[AgentProcess] = []
@@ -74,7 +76,7 @@ def launch(
     interrupted = False
     try:
         while any(a.proc.poll() is None for a in agents):
-            if deadline and time.monotonic() > deadline:
+            if (deadline and time.monotonic() > deadline) or (cancel and cancel.is_set()):
                 interrupted = True
                 break
             if echo:

@@ -107,3 +107,22 @@ def test_sigkill_of_one_agent_is_reported_and_the_others_finish(tmp_path, launch
 def test_merge_ignores_missing_parts(tmp_path):
     merge_recordings([tmp_path / "none.rrd"], tmp_path / "all.rrd")
     assert not (tmp_path / "all.rrd").exists()
+
+
+def test_sigterm_to_the_launcher_stops_its_agents(tmp_path, launches):
+    run = launches(tmp_path / "run", "-n", "2", "--map", "bands", "--mode", "solo",
+                   "--time-limit", "600")
+    pids = run.pids()
+    record = tmp_path / "run" / "robot0.json"
+    end = time.monotonic() + 60
+    while not record.exists():
+        assert time.monotonic() < end, "robot0 never got going"
+        time.sleep(0.05)
+    os.kill(run.proc.pid, signal.SIGTERM)
+    code, out, err = run.wait(timeout=60)
+    assert code != 0
+    for pid in pids.values():                    # every agent it started is gone
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    saved = run.records()
+    assert {saved[r]["status"] for r in saved} == {"terminated"}   # they saved on the way out
