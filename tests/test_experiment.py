@@ -1,0 +1,89 @@
+"""`swarm experiment`: its trial records, statistics, plots, resumption, and the claim that the
+references (blind, oracle) do not depend on the seed."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from swarm import experiment, report
+from swarm.agent.loop import Agent, robot_seeds
+from swarm.config import AgentConfig
+from swarm.world.maps import load_map
+from swarm.world.world import World
+
+
+@pytest.mark.parametrize("mode", ["blind", "oracle"])
+def test_references_do_not_depend_on_the_seed(mode):
+    world_map = load_map("islands")
+    runs = []
+    for seed in (0, 7):
+        cfg = AgentConfig(map="islands", robot=2, mode=mode, seed=seed, time_limit=120)
+        record = Agent(cfg, World(world_map, 2, seed=robot_seeds(seed, 2)[0])).run()
+        runs.append((record.goal_times, record.distance, record.sim_time))
+    assert runs[0] == runs[1]
+
+
+def robot(goal_times, status="finished"):
+    return {"robot": 0, "status": status, "finished": status == "finished",
+            "goal_times": goal_times, "accuracy": [[0.0, 0.5], [goal_times[-1] if goal_times
+                                                              else 10.0, 0.8]]}
+
+
+def test_reduce_trial_takes_the_last_robot_and_counts_failures():
+    trial = {"map": "bands", "robots": 2, "mode": "solo", "trial": 0, "seed": 0}
+    ok = experiment.reduce_trial(trial, 0, [robot([5.0, 40.0]), robot([9.0, 60.0])], 300.0)
+    assert ok["status"] == "ok" and ok["finished"]
+    assert ok["exploration_time"] == 60.0 and ok["mean_robot_time"] == 50.0
+    late = experiment.reduce_trial(trial, 0, [robot([5.0, 40.0]), robot([9.0], "time_limit")],
+                                   300.0)
+    assert late["status"] == "ok" and not late["finished"] and late["exploration_time"] == 300.0
+    crashed = experiment.reduce_trial(trial, 1, [robot([5.0]), robot([], "crashed")], 300.0)
+    assert crashed["status"] == "failed" and "robot0: crashed" in crashed["reason"]
+
+
+def synthetic(mode, times, name="bands", n=2):
+    return [{"map": name, "robots": n, "mode": mode, "trial": k, "status": "ok",
+             "finished": True, "exploration_time": t, "mean_robot_time": t * 0.8,
+             "accuracy": [[[0.0, 0.6], [t, 0.9 if mode != "solo" else 0.8]]]}
+            for k, t in enumerate(times)]
+
+
+def test_statistics_table_and_plots(tmp_path):
+    rng = np.random.default_rng(0)
+    solo = list(200 + 10 * rng.standard_normal(25))
+    exchange = list(150 + 10 * rng.standard_normal(25))
+    records = (synthetic("solo", solo) + synthetic("exchange", exchange)
+               + synthetic("oracle", [100.0]) + synthetic("blind", [300.0]))
+    records.append({**records[0], "trial": 99, "status": "failed", "reason": "robot1: crashed"})
+    (row,) = report.comparisons(records)
+    mean, half = report.mean_ci(solo)
+    assert row["solo"]["mean"] == pytest.approx(np.mean(solo)) == pytest.approx(mean)
+    assert half == pytest.approx(2.064 * np.std(solo, ddof=1) / 5, rel=1e-3)   # t(24) = 2.064
+    assert row["solo"]["failed"] == 1 and row["solo"]["trials"] == 26
+    assert row["reduction"] == pytest.approx(1 - np.mean(exchange) / np.mean(solo))
+    assert row["p"] < 1e-6
+    assert row["gap_closed"] == pytest.approx((np.mean(solo) - np.mean(exchange))
+                                              / (np.mean(solo) - 100.0))
+    reversed_p = report.comparisons(synthetic("solo", exchange) + synthetic("exchange", solo))
+    assert reversed_p[0]["p"] > 0.99
+    text = report.write(records, tmp_path)
+    assert "| bands | 2 |" in text and "solo 26 (1, 0)" in text
+    assert (tmp_path / "summary.md").read_text().strip().endswith(text.splitlines()[-1])
+    for png in ("times.png", "learning.png"):
+        assert (tmp_path / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_real_protocol_runs_and_resumes(tmp_path):
+    protocol = experiment.Protocol(maps=("bands",), robots=(2,), modes=("oracle",), trials=1,
+                                   time_limit=150.0)
+    records = experiment.run(protocol, tmp_path, jobs=1, echo=False)
+    assert len(records) == 1 and records[0]["status"] == "ok" and records[0]["finished"]
+    assert records[0]["exploration_time"] == max(r["goal_times"][-1]
+                                                 for r in records[0]["per_robot"])
+    again = experiment.run(protocol, tmp_path, jobs=1, echo=False)     # nothing left to run
+    assert again == records
+    lines = (tmp_path / "trials.jsonl").read_text().splitlines()
+    assert len(lines) == 1 and json.loads(lines[0])["mode"] == "oracle"
