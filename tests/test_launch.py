@@ -126,3 +126,17 @@ def test_sigterm_to_the_launcher_stops_its_agents(tmp_path, launches):
             os.kill(pid, 0)
     saved = run.records()
     assert {saved[r]["status"] for r in saved} == {"terminated"}   # they saved on the way out
+
+
+def test_an_exchange_run_repeats_exactly_with_its_seed(tmp_path, launches):
+    outcomes = []
+    for k in range(2):
+        run = launches(tmp_path / f"run{k}", "-n", "2", "--map", "islands", "--mode",
+                       "exchange", "--seed", "3", "--time-limit", "40")
+        code, _, err = run.wait()
+        assert code == 0, err
+        outcomes.append({r: (rec["goal_times"], rec["distance"], rec["samples"],
+                             rec["trees_adopted"], rec["accuracy"])
+                         for r, rec in run.records().items()})
+    assert outcomes[0] == outcomes[1]
+    assert all(o[3] > 0 for o in outcomes[0].values())      # and trees did cross

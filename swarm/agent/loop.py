@@ -32,6 +32,7 @@ from swarm.world.labels import Labeler
 from swarm.world.terrain import KP_CLASSES
 
 RECOVERY_TIME = 5.0         # sim seconds of reversing at most after getting stuck ...
+MAX_STUCK_LOG = 50          # stuck events whose (t, x, y, yaw) the record keeps
 RECOVERY_DISTANCE = 0.3     # ... or until this far (m) from where it got stuck
 OFF_PATH = 1.5              # metres off the planned path that force a replan
 REPLAN_CHANGE = 0.002       # share of cells whose believed cost changed by half that forces one
@@ -58,6 +59,7 @@ class Record:
     distance: float = 0.0
     samples: int = 0
     stuck: int = 0
+    stuck_at: list[tuple[float, float, float, float]] = field(default_factory=list)
     bumps: int = 0
     replans: int = 0
     trees_sent: int = 0
@@ -237,6 +239,9 @@ class Agent:
 
     def _on_stuck(self, obs) -> None:
         self.record.stuck += 1
+        if len(self.record.stuck_at) < MAX_STUCK_LOG:
+            self.record.stuck_at.append((round(obs.time, 2), round(obs.x, 2), round(obs.y, 2),
+                                         round(obs.yaw, 2)))
         self._stuck.reset()
         self.telemetry.event(obs.time, f"stuck at cell {tuple(obs.cell)}: backing off")
 
@@ -324,7 +329,9 @@ class Agent:
         self.gossip.publish_clock(t)
         self._wait_until(lambda clocks: all(c >= t for c in clocks), t)
         self._pending += self.gossip.take_trees()
-        due = [o for o in self._pending if o.get("sim_time", 0.0) <= t]
+        # adopt in an order fixed by the offers, not by their arrival: runs repeat exactly
+        due = sorted((o for o in self._pending if o.get("sim_time", 0.0) <= t),
+                     key=lambda o: (o.get("sim_time", 0.0), str(o.get("sender"))))
         self._pending = [o for o in self._pending if o.get("sim_time", 0.0) > t]
         for offer in due:
             self._adopt(offer, t)
