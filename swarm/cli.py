@@ -174,7 +174,9 @@ def _run_agent(args: argparse.Namespace) -> int:
     finally:
         if mesh is not None:
             mesh.close()
-    progress({"robot": cfg.robot, "status": record.status, "goal_times": record.goal_times})
+    progress({"robot": cfg.robot, "t": round(record.sim_time, 1), "status": record.status,
+              "goals": len(record.goal_times), "of": record.goals,
+              "goal_times": record.goal_times})
     return 0
 
 

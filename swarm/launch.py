@@ -23,6 +23,7 @@ from typing import Any
 from swarm.exchange.config import local_endpoints
 
 STOP_GRACE = 10.0       # wall seconds an agent gets to checkpoint after SIGTERM
+LOG_PERIOD = 10.0       # wall seconds between progress lines when not on a terminal
 
 
 @dataclass
@@ -139,16 +140,21 @@ def _record(out: Path, agent: AgentProcess) -> dict[str, Any]:
 
 
 def _show(agents: list[AgentProcess], final: bool = False) -> None:
+    """One status line: redrawn in place on a terminal, else printed every LOG_PERIOD seconds."""
     parts = []
     for a in agents:
         p = a.last
         state = "done" if a.proc.poll() is not None else f"t={p.get('t', 0):.0f}s"
         parts.append(f"robot{a.robot} {state} goals {p.get('goals', 0)}/{p.get('of', '?')}")
     line = " | ".join(parts)
-    if sys.stderr.isatty() and not final:
-        print("\r" + line[:200], end="", file=sys.stderr, flush=True)
-    elif final and sys.stderr.isatty():
-        print(file=sys.stderr)
+    if sys.stderr.isatty():
+        print("\r" + line[:200], end="\n" if final else "", file=sys.stderr, flush=True)
+    elif final or time.monotonic() >= _show.next_line:
+        print(line, file=sys.stderr, flush=True)
+        _show.next_line = time.monotonic() + LOG_PERIOD
+
+
+_show.next_line = 0.0
 
 
 def merge_recordings(parts: list[Path], target: Path) -> None:
