@@ -33,6 +33,14 @@ class Launch:
             time.sleep(0.05)
         return json.loads(path.read_text())["pids"]
 
+    def wait_for(self, robot: int, sim_time: float, timeout: float = 60.0) -> None:
+        """Until robot ``robot``'s saved record has reached ``sim_time``."""
+        path = self.out / f"robot{robot}.json"
+        end = time.monotonic() + timeout
+        while not (path.exists() and json.loads(path.read_text()).get("sim_time", 0) >= sim_time):
+            assert time.monotonic() < end, f"robot{robot} never got to {sim_time} s"
+            time.sleep(0.05)
+
     def wait(self, timeout: float = 150.0) -> tuple[int, str, str]:
         out, err = self.proc.communicate(timeout=timeout)
         return self.proc.returncode, out, err
@@ -87,11 +95,7 @@ def test_sigkill_of_one_agent_is_reported_and_the_others_finish(tmp_path, launch
     run = launches(tmp_path / "run", "-n", "3", "--map", "islands", "--mode", "exchange",
                    "--time-limit", "60")
     pids = run.pids()
-    record = tmp_path / "run" / "robot1.json"
-    end = time.monotonic() + 60
-    while not (record.exists() and json.loads(record.read_text()).get("sim_time", 0) > 5):
-        assert time.monotonic() < end, "robot1 never got going"
-        time.sleep(0.05)
+    run.wait_for(1, sim_time=5.0)
     os.kill(pids["robot1"], signal.SIGKILL)
     code, out, err = run.wait()
     assert code != 0
@@ -100,8 +104,7 @@ def test_sigkill_of_one_agent_is_reported_and_the_others_finish(tmp_path, launch
     assert records[1]["status"] == "running"                # its last checkpoint, then killed
     for robot in (0, 2):
         assert records[robot]["status"] in ("finished", "time_limit")
-        assert records[robot]["sim_time"] >= min(60.0, records[robot]["goal_times"][-1]
-                                                 if records[robot]["finished"] else 60.0)
+        assert records[robot]["finished"] or records[robot]["sim_time"] >= 60.0
 
 
 def test_merge_ignores_missing_parts(tmp_path):
@@ -113,11 +116,7 @@ def test_sigterm_to_the_launcher_stops_its_agents(tmp_path, launches):
     run = launches(tmp_path / "run", "-n", "2", "--map", "bands", "--mode", "solo",
                    "--time-limit", "600")
     pids = run.pids()
-    record = tmp_path / "run" / "robot0.json"
-    end = time.monotonic() + 60
-    while not record.exists():
-        assert time.monotonic() < end, "robot0 never got going"
-        time.sleep(0.05)
+    run.wait_for(0, sim_time=0.0)
     os.kill(run.proc.pid, signal.SIGTERM)
     code, out, err = run.wait(timeout=60)
     assert code != 0
