@@ -31,7 +31,9 @@ from swarm.config import AgentConfig
 from swarm.world.labels import Labeler
 from swarm.world.terrain import KP_CLASSES
 
-RECOVERY_TIME = 5.0         # sim seconds of reversing at most after getting stuck ...
+ESCAPES = (((-0.5, -0.5), 5.0), ((-0.6, 0.6), 2.0), ((0.6, -0.6), 2.0))
+"""Escape manoeuvres (wheel speeds as shares of cruise speed, sim seconds at most): back off (it
+ends early once RECOVERY_DISTANCE away), then spin left, then spin right."""
 MAX_STUCK_LOG = 50          # stuck events whose (t, x, y, yaw) the record keeps
 RECOVERY_DISTANCE = 0.3     # ... or until this far (m) from where it got stuck
 OFF_PATH = 1.5              # metres off the planned path that force a replan
@@ -116,6 +118,7 @@ class Agent:
         self._believed = np.ones(self.map.shape)
         self._knowledge: tuple[int, ...] = ()      # what the belief was last computed from
         self._next_forest_log = 0.0
+        self._escapes = 0                           # stuck again and again at one spot
         self._follower = PathFollower(wheel_base=world.wheel_base,
                                       max_wheel_speed=cfg.cruise_speed)
         self._stuck = StuckDetector()
@@ -146,7 +149,7 @@ class Agent:
         self._wait_for_peers_to_join()
         goal = 0
         command = (0.0, 0.0)
-        recover_until, backed_from = -1.0, (obs.x, obs.y)
+        recover_until, backed_from, recovery = -1.0, (obs.x, obs.y), (0.0, 0.0)
         next_replan = next_share = next_clock = next_ckpt = next_log = next_progress = 0.0
         next_surprise = 0.0
         last_xy = (obs.x, obs.y)
@@ -171,9 +174,9 @@ class Agent:
             moving = max(abs(command[0]), abs(command[1])) > 0.1
             stuck = self._stuck.update(t, obs.x, obs.y, obs.yaw, moving)
             if t >= recover_until and (stuck or (obs.bump is not None and forward)):
-                if stuck:
-                    self._on_stuck(obs)
-                recover_until, backed_from = t + RECOVERY_TIME, (obs.x, obs.y)
+                escape = self._on_stuck(obs) if stuck else ESCAPES[0]
+                recover_until, backed_from = t + escape[1], (obs.x, obs.y)
+                recovery = tuple(cfg.cruise_speed * v for v in escape[0])
                 replan = True
             elif t < recover_until and math.hypot(obs.x - backed_from[0],
                                                   obs.y - backed_from[1]) >= RECOVERY_DISTANCE:
@@ -198,7 +201,7 @@ class Agent:
             if replan or (t >= recover_until and self._follower.off_path > OFF_PATH):
                 self._replan(obs, goal)
             if t < recover_until:
-                command = (-0.5 * cfg.cruise_speed, -0.5 * cfg.cruise_speed)
+                command = recovery
             else:
                 command = self._follower.command(obs.x, obs.y, obs.yaw)
             if t >= next_log:
@@ -237,13 +240,20 @@ class Agent:
         self.forest.learn_many(self.world.features(cells), labels)
         return bool(np.any(self._believed[rows, cols] != labels))
 
-    def _on_stuck(self, obs) -> None:
+    def _on_stuck(self, obs) -> tuple[tuple[float, float], float]:
+        """Count it, and pick the escape: back off first; stuck again at the same spot, spin one
+        way, then the other (a robot wedged in a pocket may be freed by turning)."""
         self.record.stuck += 1
+        last = self.record.stuck_at[-1] if self.record.stuck_at else None
+        again = last is not None and math.hypot(obs.x - last[1], obs.y - last[2]) < 0.5
+        self._escapes = self._escapes + 1 if again else 0
         if len(self.record.stuck_at) < MAX_STUCK_LOG:
             self.record.stuck_at.append((round(obs.time, 2), round(obs.x, 2), round(obs.y, 2),
                                          round(obs.yaw, 2)))
         self._stuck.reset()
-        self.telemetry.event(obs.time, f"stuck at cell {tuple(obs.cell)}: backing off")
+        escape = ESCAPES[self._escapes % len(ESCAPES)]
+        self.telemetry.event(obs.time, f"stuck at cell {tuple(obs.cell)}: escape {escape[0]}")
+        return escape
 
     def _on_bump(self, cell: tuple[int, int], t: float) -> bool:
         """A wall felt by the bumper: a class-0 sample, once per cell; True if it was news."""
