@@ -352,9 +352,11 @@ class Agent:
     def _publish(self, t: float) -> None:
         if self.forest.n_seen == 0:
             return
-        offers = [{"tree": r.tree.to_dict(), "fitness": float(r.fitness),
-                   "origin": self.id if r.origin == "self" else r.origin, "age": int(r.age)}
-                  for r in self.forest.fittest(self.cfg.share_trees)]
+        # its own fittest trees: a peer's trees reached every peer from that peer already, and
+        # sending them on again would only flood the others with variants of the same knowledge
+        own = [m for m in self.forest.fittest(self.forest.n_trees) if m.origin == "self"]
+        offers = [{"tree": m.tree.to_dict(), "fitness": float(m.fitness), "origin": self.id,
+                   "age": int(m.age)} for m in own[: self.cfg.share_trees]]
         if offers:
             self.gossip.publish_trees(offers, t)
             self.record.trees_sent += len(offers)
