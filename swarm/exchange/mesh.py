@@ -46,6 +46,7 @@ log = logging.getLogger("swarm.exchange")
 #: channel a message arrived on -> the message kind it must carry
 _KIND_OF = {**{channel: channel for channel in CHANNELS}, BEST: "trees"}
 MAX_EVENTS = 4096
+SEEN_BUNDLES = 64       # bundle seqs remembered per sender, to drop a bundle seen twice
 
 
 class Mesh:
@@ -72,7 +73,7 @@ class Mesh:
         self._to_query: list[str] = []
         self._clocks: dict[str, float] = {}
         self._poses: dict[str, tuple[float, float, float, float]] = {}
-        self._tree_seq: dict[str, int] = {}
+        self._tree_seqs: dict[str, deque[int]] = {}   # recent bundle seqs seen per sender
         self._bundles: deque[tuple[str, str, bytes]] = deque()  # raw, decoded in take_trees
         self._offers: list[dict[str, Any]] = []
         self._warned: set[tuple[str, str]] = set()
@@ -149,7 +150,7 @@ class Mesh:
             self._events.append(("left", agent))
             self._clocks.pop(agent, None)
             self._poses.pop(agent, None)
-            self._tree_seq.pop(agent, None)  # a restarted agent counts its seq from 0 again
+            self._tree_seqs.pop(agent, None)  # a restarted agent counts its seq from 0 again
         self._inbox.forget(agent)
 
     # ---------------------------------------------------------------------------- caller's thread
@@ -199,12 +200,13 @@ class Mesh:
         sender = message.sender
         if message.kind == "trees":
             with self._lock:
-                if message.seq <= self._tree_seq.get(sender, -1):
-                    duplicate = True
-                else:
-                    duplicate = False
-                    self._tree_seq[sender] = message.seq
-            if duplicate:  # e.g. a bundle both put and returned by our query
+                # the very same bundle seen twice (put, and returned by our query): an older
+                # bundle arriving after a newer one (a query reply overtaking a put) is news
+                seen = self._tree_seqs.setdefault(sender, deque(maxlen=SEEN_BUNDLES))
+                duplicate = message.seq in seen
+                if not duplicate:
+                    seen.append(message.seq)
+            if duplicate:
                 self._inbox.count("dropped_duplicate")
                 return
             for offer in message.offers:
