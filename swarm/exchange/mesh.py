@@ -88,7 +88,13 @@ class Mesh:
 
     def _declare(self) -> None:
         session, keys = self._session, self.keys
-        self._publishers = {ch: session.declare_publisher(keys.own(ch)) for ch in CHANNELS}
+        # trees and clock ticks must never be dropped under load (the default congestion control
+        # drops): a lost bundle or tick changes what a peer learns, and so its run; poses may drop
+        self._publishers = {
+            ch: session.declare_publisher(keys.own(ch), congestion_control=(
+                zenoh.CongestionControl.DROP if ch == "pose" else zenoh.CongestionControl.BLOCK))
+            for ch in CHANNELS
+        }
         self._subscribers = [
             session.declare_subscriber(
                 keys.all_of(channel), self._on_sample, allowed_origin=zenoh.Locality.REMOTE

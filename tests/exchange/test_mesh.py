@@ -171,7 +171,10 @@ def test_two_meshes_in_one_process_see_each_other_and_goodbye_removes_at_once():
             time.sleep(0.01)
         b.publish_pose(2.0, 1.0, 2.0, 0.5)
         b.publish_clock(2.0)
-        while "b" not in a.peer_poses() and time.monotonic() < deadline:
+        # the pose may be dropped under congestion and the clock never is, so they need not
+        # arrive in the order sent: wait for both
+        both = lambda: "b" in a.peer_poses() and "b" in a.peer_clocks()  # noqa: E731
+        while not both() and time.monotonic() < deadline:
             time.sleep(0.01)
         assert a.peer_poses()["b"] == (2.0, 1.0, 2.0, 0.5) and a.peer_clocks() == {"b": 2.0}
         assert a.take_events() == [("joined", "b")]
