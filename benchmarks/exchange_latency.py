@@ -10,7 +10,9 @@ raw: an 8-byte attachment), the receiver subtracts it from its arrival time. "Ou
 before ``publish_trees`` (encode included) to ``take_trees`` returning the decoded offers in the
 receiver's own thread; "raw" from before ``session.put`` of the same bytes to a thread woken by
 zenoh's callback, which copies the payload out (the same hand-off as the mesh's; the figure at the
-callback itself is printed too). The clock-tick row
+callback itself is printed too), on a publisher with the QoS of the mesh's (blocking congestion
+control, express). A table of in-situ stage times (encode, put, arrival at the receiver's
+callback, start and length of decode) shows where a bundle's time goes. The clock-tick row
 shows the mesh's own path (publisher, callback, inbox, wake-up of the receiving loop, decode) with
 a message too small for the codec to matter. Targets: 20-tree decode < 1 ms; ours <= 1.5x raw p50.
 """
@@ -34,6 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from swarm.exchange import codec  # noqa: E402
 from swarm.exchange.config import MeshConfig, local_endpoints  # noqa: E402
+from swarm.exchange.inbox import Inbox  # noqa: E402
 from swarm.exchange.mesh import Mesh  # noqa: E402
 from swarm.exchange.testing import random_tree  # noqa: E402
 
@@ -125,6 +128,26 @@ def receiver(listen: str, connect: str) -> None:
     raw_thread = threading.Thread(target=raw_loop, daemon=True)
     raw_thread.start()
 
+    stages: dict[int, list[list[float]]] = {n: [] for n in SIZES}  # per bundle, see below
+    arrived = [0.0]  # when zenoh's callback last handed a tree bundle to the inbox
+    inbox_offer, real_decode = Inbox.offer, codec.decode
+
+    def timed_offer(self, channel, *args, **kwargs):  # zenoh's thread, before the inbox copy
+        if channel == "trees":
+            arrived[0] = time.monotonic()
+        return inbox_offer(self, channel, *args, **kwargs)
+
+    def timed_decode(data):
+        start = time.monotonic()
+        message = real_decode(data)
+        if message.kind == "trees" and message.sender == "tx":
+            end = time.monotonic()  # arrival, start of decode, end of decode (from send)
+            stages[len(message.offers)].append(
+                [arrived[0] - message.sim_time, start - message.sim_time, end - start]
+            )
+        return message
+
+    Inbox.offer, codec.decode = timed_offer, timed_decode
     config = MeshConfig(swarm_id=SWARM, agent_id="rx", listen=[listen], connect=[connect],
                         rate_limit=1e6, rate_burst=1e6, queue_size=4096)  # fmt: skip
     ours: dict[int, list[float]] = {n: [] for n in (0, *SIZES)}
@@ -139,10 +162,10 @@ def receiver(listen: str, connect: str) -> None:
         while not done:
             mesh.wait(0.2)
             offers = mesh.take_trees()
-            clock = mesh.peer_clocks().get("tx", last_clock)
             now = time.monotonic()
+            clock = mesh.peer_clocks().get("tx", last_clock)
             if clock != last_clock:
-                ours[0].append(now - clock)
+                ours[0].append(time.monotonic() - clock)
                 last_clock = clock
             bundles: dict[float, int] = {}
             for offer in offers:
@@ -155,7 +178,8 @@ def receiver(listen: str, connect: str) -> None:
         counters = mesh.counters()
         raw_thread.join()
         del subs
-    result = {"ours": ours, "raw": raw, "raw_cb": raw_cb, "flood": flood, "counters": counters}
+    result = {"ours": ours, "raw": raw, "raw_cb": raw_cb, "flood": flood, "counters": counters,
+              "stages": stages}  # fmt: skip
     print(json.dumps(result), flush=True)
 
 
@@ -196,8 +220,21 @@ def run(count: int, seconds: float) -> None:
             while "rx" not in mesh.peers() and time.monotonic() < deadline:
                 time.sleep(0.01)
             session = mesh.session
-            raw_pub = session.declare_publisher(f"{SWARM}/raw")
+            raw_pub = session.declare_publisher(  # the QoS of the mesh's tree publisher
+                f"{SWARM}/raw", congestion_control=zenoh.CongestionControl.BLOCK, express=True
+            )
             tiny = codec.encode_clock("tx", 0, 0.0)
+            publish: dict[int, list[float]] = {n: [] for n in SIZES}  # encode + put, in situ
+            encodes: dict[int, list[float]] = {n: [] for n in SIZES}  # encode alone, in situ
+            encode = codec.encode_trees
+
+            def timed_encode(*args):
+                start = time.monotonic()
+                data = encode(*args)
+                encodes[len(args[3])].append(time.monotonic() - start)
+                return data
+
+            codec.encode_trees = timed_encode
             for _ in range(count):  # the mesh's own path with a message too small to cost codec
                 mesh.publish_clock(time.monotonic())
                 time.sleep(0.004)
@@ -207,10 +244,13 @@ def run(count: int, seconds: float) -> None:
                 offers = offers_of(trees[:n])
                 data = codec.encode_trees("tx", 0, 0.0, offers)
                 for _ in range(count):
-                    mesh.publish_trees(offers, time.monotonic())
+                    sent = time.monotonic()
+                    mesh.publish_trees(offers, sent)
+                    publish[n].append(time.monotonic() - sent)
                     time.sleep(0.004)
                     raw_pub.put(data, attachment=struct.pack("<Id", n, time.monotonic()))
                     time.sleep(0.004)
+            codec.encode_trees = encode
             flood_sent = flood(session, trees[:5], seconds)
             time.sleep(0.5)
             session.put(f"{SWARM}/done", b"")
@@ -238,6 +278,14 @@ def run(count: int, seconds: float) -> None:
               f"raw zenoh {p50r:5.0f} / {p99r:5.0f} (n={len(raw)}): "
               f"ours/raw at p50 {p50o / p50r:.2f}x{extra}; "
               f"raw at its callback {raw_cb:.0f}")  # fmt: skip
+    print("where a bundle's time goes (in situ medians, us): encode | put | at the receiver's "
+          "callback | decode starts | decode | taken  (from the send time)")  # fmt: skip
+    for n in SIZES:
+        enc, pub = np.median(encodes[n]) * 1e6, np.median(publish[n]) * 1e6
+        cb, start, dec = np.median(np.array(result["stages"][str(n)]), axis=0) * 1e6
+        taken = np.median(result["ours"][str(n)]) * 1e6
+        print(f"  {n:2d} trees: {enc:5.0f} | {pub - enc:4.0f} | {cb:5.0f} | {start:5.0f} | "
+              f"{dec:5.0f} | {taken:5.0f}")  # fmt: skip
     arrivals = np.array(result["flood"])
     if arrivals.size > 5:
         bundles = arrivals.size / 5

@@ -1,12 +1,15 @@
 """The wire format: versioned msgpack messages carrying tree bundles, poses, clock ticks, goodbyes.
 
-Every message is a msgpack map ``{"v": 1, "k": kind, "from": agent_id, "seq": int, "t": sim_time,
-...}``; a tree travels as its parallel arrays (msgpack binaries with a stated little-endian dtype
-and shape). ``docs/wire.md`` is the full specification.
+Every message is a msgpack map ``{"v": 2, "k": kind, "from": agent_id, "seq": int, "t": sim_time,
+...}``. A tree bundle is columnar: each node array of all its trees travels as one little-endian
+msgpack binary (the trees' nodes one after another), beside per-tree columns (node count, fitness,
+origin, age, and indices into tables of feature-name lists and class-label lists).
+``docs/wire.md`` is the full specification.
 
 Decoding treats every byte as untrusted: size caps are checked before anything is allocated, every
-tree is validated (indices in range, a real tree, finite thresholds, bounded depth) and any failure
-raises :class:`DecodeError` with a machine-readable ``reason``; nothing else escapes :func:`decode`.
+tree is validated (indices in range, a real tree, finite thresholds, bounded depth) by a fixed
+handful of numpy calls over the whole bundle, and any failure raises :class:`DecodeError` with a
+machine-readable ``reason``; nothing else escapes :func:`decode`.
 
 >>> import numpy as np
 >>> leaf = {"features": ["r"], "classes": [0, 1], "feature": np.array([-1], np.int32),
@@ -16,23 +19,24 @@ raises :class:`DecodeError` with a machine-readable ``reason``; nothing else esc
 >>> msg = decode(data)
 >>> msg.kind, msg.sender, msg.seq, msg.sim_time, msg.offers[0]["fitness"]
 ('trees', 'r1', 7, 12.5, 0.8)
->>> decode(b"\\x81\\xa1v\\x09")
+>>> decode(b"\\x81\\xa1v\\x01")
 Traceback (most recent call last):
 ...
-swarm.exchange.codec.DecodeError: [version] unsupported wire version 9
+swarm.exchange.codec.DecodeError: [version] unsupported wire version 1
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import operator
 from dataclasses import dataclass, field
 from typing import Any
 
 import msgpack
 import numpy as np
 
-WIRE_VERSION = 1
+WIRE_VERSION = 2
 KINDS = ("trees", "pose", "clock", "bye")
 
 # Limits. Every one is part of the wire specification (docs/wire.md).
@@ -42,21 +46,23 @@ MAX_NODES = 4096  # nodes per tree
 MAX_DEPTH = 64  # edges from the root to the deepest leaf (a power of two: see _check_depth)
 MAX_FEATURES = 1024  # feature names per tree
 MAX_CLASSES = 256  # class labels per tree
-MAX_STR = 256  # UTF-8 bytes of any string (ids, feature names, labels, dtype)
+MAX_STR = 256  # UTF-8 bytes of any string (ids, feature names, labels)
 MAX_MAP = 32  # entries of any map
 MAX_SEQ = (1 << 63) - 1
 
 _ARRAY_LEN = max(MAX_TREES, MAX_FEATURES, MAX_CLASSES)
 _INT = "<i4"
 _FLOAT = "<f8"
-#: name -> (dtype, ndim) of each array of a tree on the wire
+#: name -> dtype of each node array of a bundle: one msgpack bin holding all trees' nodes
 TREE_ARRAYS = {
-    "feature": (_INT, 1),
-    "threshold": (_FLOAT, 1),
-    "left": (_INT, 1),
-    "right": (_INT, 1),
-    "counts": (_FLOAT, 2),
+    "feature": _INT,
+    "threshold": _FLOAT,
+    "left": _INT,
+    "right": _INT,
+    "counts": _FLOAT,
 }
+#: the bundle's per-tree columns (msgpack arrays with one item per tree)
+TREE_COLUMNS = ("nodes", "fitness", "origin", "age", "feature_set", "class_set")
 assert MAX_DEPTH & (MAX_DEPTH - 1) == 0
 
 
@@ -66,7 +72,7 @@ class DecodeError(ValueError):
     ``reason`` is a short code: ``too_large`` (message over the size cap), ``malformed`` (not
     msgpack, wrong types, missing fields), ``version`` (unknown wire version), ``kind`` (unknown
     message kind), ``limit`` (a count, length or depth over its cap), ``invalid`` (a tree that is
-    not a valid tree: indices out of range, not a tree, non-finite numbers).
+    not a valid tree: indices out of range, not a tree, non-finite numbers, wrong lengths).
     """
 
     REASONS = ("too_large", "malformed", "version", "kind", "limit", "invalid")
@@ -105,32 +111,6 @@ def _pack(message: dict[str, Any]) -> bytes:
     return data
 
 
-def _wire_array(values: Any, dtype: str, ndim: int) -> dict[str, Any]:
-    array = np.ascontiguousarray(values, dtype=dtype)
-    if array.ndim != ndim:
-        raise ValueError(f"expected a {ndim}-d array, got shape {array.shape}")
-    return {"dtype": dtype, "shape": list(array.shape), "data": array.tobytes()}
-
-
-def tree_record(offer: dict[str, Any]) -> dict[str, Any]:
-    """The wire record of one tree offer (not yet validated: see :func:`read_records`)."""
-    tree = offer["tree"]
-    record: dict[str, Any] = {
-        "fitness": float(offer["fitness"]),
-        "origin": str(offer["origin"]),
-        "age": int(offer["age"]),
-        "features": [str(name) for name in tree["features"]],
-        "classes": [_plain_label(label) for label in tree["classes"]],
-    }
-    for name, (dtype, ndim) in TREE_ARRAYS.items():
-        values = tree[name]
-        if name == "counts":
-            n = len(tree["feature"])
-            values = np.asarray(values, dtype=np.float64).reshape(n, len(record["classes"]))
-        record[name] = _wire_array(values, dtype, ndim)
-    return record
-
-
 def _plain_label(label: Any) -> int | str | float:
     if isinstance(label, np.generic):
         label = label.item()
@@ -139,16 +119,63 @@ def _plain_label(label: Any) -> int | str | float:
     return label
 
 
+def bundle_fields(
+    offers: list[dict[str, Any]],
+) -> tuple[dict[str, Any], np.ndarray, np.ndarray]:
+    """The tree fields of a bundle message (not yet validated: see :func:`read_bundle`), and the
+    arrays its binaries hold: ``ints`` (3, N) feature, left, right of all N nodes and ``floats``
+    the N thresholds, then all counts."""
+    trees = [offer["tree"] for offer in offers]
+    nodes = [len(tree["feature"]) for tree in trees]
+    name_sets: dict[tuple[Any, ...], int] = {}
+    label_sets: dict[tuple[Any, ...], int] = {}
+    feature_set, class_set, counts = [], [], []
+    for tree, n in zip(trees, nodes, strict=True):
+        if not len(tree["threshold"]) == len(tree["left"]) == len(tree["right"]) == n:
+            raise ValueError("a tree's feature, threshold, left and right need one length")
+        feature_set.append(name_sets.setdefault(tuple(tree["features"]), len(name_sets)))
+        labels = tuple(tree["classes"])  # keyed with types: 1, 1.0 and True stay apart
+        class_set.append(label_sets.setdefault((labels, *map(type, labels)), len(label_sets)))
+        flat = np.ravel(tree["counts"])
+        if flat.size != n * len(labels):
+            raise ValueError(f"counts of {flat.size} values for {n} nodes x {len(labels)} classes")
+        counts.append(flat)
+    join = np.concatenate
+    ints = join([t[k] for k in ("feature", "left", "right") for t in trees], dtype=_INT)
+    floats = join([*(t["threshold"] for t in trees), *counts], dtype=_FLOAT)
+    if ints.ndim != 1 or floats.ndim != 1:
+        raise ValueError("a tree's feature, threshold, left and right must be 1-d arrays")
+    ints = ints.reshape(3, -1)
+    fields = {
+        "nodes": nodes,
+        "fitness": [float(offer["fitness"]) for offer in offers],
+        "origin": [str(offer["origin"]) for offer in offers],
+        "age": [int(offer["age"]) for offer in offers],
+        "feature_set": feature_set,
+        "class_set": class_set,
+        "feature_sets": [[str(name) for name in names] for names in name_sets],
+        "class_sets": [[_plain_label(label) for label in key[0]] for key in label_sets],
+        "feature": ints[0].tobytes(),
+        "threshold": floats[: ints.shape[1]].tobytes(),
+        "left": ints[1].tobytes(),
+        "right": ints[2].tobytes(),
+        "counts": floats[ints.shape[1] :].tobytes(),
+    }
+    return fields, ints, floats
+
+
 def encode_trees(sender: str, seq: int, sim_time: float, offers: list[dict[str, Any]]) -> bytes:
     """A tree bundle of 1..MAX_TREES offers {"tree": Tree.to_dict(), "fitness", "origin", "age"}."""
     if not 1 <= len(offers) <= MAX_TREES:
         raise ValueError(f"a bundle holds 1..{MAX_TREES} trees, got {len(offers)}")
-    message = _header("trees", sender, seq, sim_time)
-    message["trees"] = records = [tree_record(offer) for offer in offers]
+    fields, ints, floats = bundle_fields(offers)
     try:  # the receiver's rules, applied at the sender so that a bad tree fails here
-        read_records(records, build=False)
+        nodes, _, n_features = _read_columns(fields)
+        _check_forest(ints, floats, nodes, n_features)
     except DecodeError as exc:
         raise ValueError(f"cannot encode trees: {exc}") from None
+    message = _header("trees", sender, seq, sim_time)
+    message.update(fields)
     return _pack(message)
 
 
@@ -222,10 +249,7 @@ def _decode(data: bytes | bytearray | memoryview) -> Message:
     seq = _integer(message, "seq", 0, MAX_SEQ)
     sim_time = _number(message, "t")
     if kind == "trees":
-        offers = read_records(message.get("trees"))
-        for offer in offers:
-            offer["sender"] = sender
-        return Message(kind, sender, seq, sim_time, offers=offers)
+        return Message(kind, sender, seq, sim_time, offers=read_bundle(message, sender))
     if kind == "pose":
         pose = (_number(message, "x"), _number(message, "y"), _number(message, "yaw"))
         return Message(kind, sender, seq, sim_time, pose=pose)
@@ -253,115 +277,145 @@ def _number(container: dict[str, Any], name: str) -> float:
     return float(value)
 
 
-def read_records(records: Any, build: bool = True) -> list[dict[str, Any]]:
-    """Validate the ``trees`` array of a bundle; return offers ``{"tree", "fitness", ...}``
-    (or, with ``build=False``, only validate and return ``[]``).
-
-    The numeric checks run once over the concatenated arrays of all trees (a fixed handful of
-    numpy calls per bundle, not per tree), so their cost hardly grows with the bundle.
-    """
-    if not isinstance(records, list) or not records:
-        raise DecodeError("malformed", "a tree bundle needs a non-empty 'trees' array")
-    if len(records) > MAX_TREES:
-        raise DecodeError("limit", f"{len(records)} trees in a bundle, over {MAX_TREES}")
-    heads = []
-    for i, record in enumerate(records):
-        try:
-            heads.append(_read_head(record))
-        except DecodeError as exc:
-            raise DecodeError(exc.reason, f"tree {i}: {exc.text}") from None
-    # one writable buffer for the int arrays and one for the float arrays of all trees
-    # (bytearray: frombuffer needs no extra copy to be writable)
-    join = bytearray().join
-    ints = np.frombuffer(
-        join([r[name]["data"] for name in ("feature", "left", "right") for r in records]), _INT
-    ).reshape(3, -1)
-    floats = np.frombuffer(
-        join([r[name]["data"] for name in ("threshold", "counts") for r in records]), _FLOAT
-    )
+def read_bundle(message: dict[str, Any], sender: str) -> list[dict[str, Any]]:
+    """Validate the tree fields of an unpacked bundle; return its offers ``{"tree", "fitness",
+    "origin", "age", "sender"}``, their arrays views of one writable buffer per bundle."""
+    nodes, widths, n_features = _read_columns(message)
+    ints, floats = _read_arrays(message, nodes, widths)
+    _check_forest(ints, floats, nodes, n_features)
     feature, left, right = ints
     n_nodes = feature.shape[0]
     threshold, counts = floats[:n_nodes], floats[n_nodes:]
-    _check_forest(ints, floats, n_nodes, heads)
-    if not build:
-        return []
+    feature_sets, class_sets = message["feature_sets"], message["class_sets"]
     offers = []
     node = cell = 0
-    for n, offer in heads:
-        tree = offer["tree"]
-        end = node + n
-        tree["feature"] = feature[node:end]
-        tree["threshold"] = threshold[node:end]
-        tree["left"] = left[node:end]
-        tree["right"] = right[node:end]
-        width = len(tree["classes"])
-        tree["counts"] = counts[cell : cell + n * width].reshape(n, width)
-        node = end
-        cell += n * width
-        offers.append(offer)
+    for n, width, fitness, origin, age, names, labels in zip(
+        nodes, widths, *(message[name] for name in TREE_COLUMNS[1:]), strict=True
+    ):
+        end, cells = node + n, cell + n * width
+        tree = {
+            "features": list(feature_sets[names]),
+            "classes": list(class_sets[labels]),
+            "feature": feature[node:end],
+            "threshold": threshold[node:end],
+            "left": left[node:end],
+            "right": right[node:end],
+            "counts": counts[cell:cells].reshape(n, width),
+        }
+        offers.append(
+            {
+                "tree": tree,
+                "fitness": float(fitness),
+                "origin": origin,
+                "age": age,
+                "sender": sender,
+            }
+        )
+        node, cell = end, cells
     return offers
 
 
-#: (name, dtype, itemsize, is the 2-d counts array) of each array of a tree record
-_ARRAY_SPECS = tuple(
-    (name, dtype, int(dtype[-1]), ndim == 2) for name, (dtype, ndim) in TREE_ARRAYS.items()
-)
+_NUMBER = {int, float}
 _LABEL_TYPES = {int, str, float}
 
 
-def _read_head(record: Any) -> tuple[int, dict[str, Any]]:
-    """Check a tree record's scalars, names and array headers; return (nodes, offer sans arrays)."""
-    if not isinstance(record, dict):
-        raise DecodeError("malformed", "a tree record is a map")
-    fitness = _number(record, "fitness")
-    origin = _string(record, "origin")
-    age = _integer(record, "age", 0, MAX_SEQ)
-    features = record.get("features")
-    if not isinstance(features, list) or not set(map(type, features)) <= {str}:
-        raise DecodeError("malformed", "'features' must be an array of strings")
-    if len(features) > MAX_FEATURES:
-        raise DecodeError("limit", f"{len(features)} features, over {MAX_FEATURES}")
-    if len(set(features)) != len(features):
-        raise DecodeError("invalid", "feature names must be unique")
-    classes = record.get("classes")
-    if not isinstance(classes, list):
-        raise DecodeError("malformed", "'classes' must be an array")
-    width = len(classes)
-    if width > MAX_CLASSES:
-        raise DecodeError("limit", f"{width} classes, over {MAX_CLASSES}")
-    label_types = set(map(type, classes))  # exact types: bool (a subclass of int) is refused
-    if not label_types <= _LABEL_TYPES:
-        raise DecodeError("malformed", "class labels must be integers, strings or floats")
-    if float in label_types and not all(map(math.isfinite, filter(_is_float, classes))):
+def _column(message: dict[str, Any], name: str, count: int, types: set[type]) -> list[Any]:
+    """The per-tree column ``name``: an array of ``count`` items of exactly these ``types``
+    (exact types: bool, a subclass of int, is refused)."""
+    column = message.get(name)
+    if not isinstance(column, list) or not set(map(type, column)) <= types:
+        raise DecodeError("malformed", f"'{name}' must be an array of {sorted(map(str, types))}")
+    if len(column) != count:
+        raise DecodeError("invalid", f"'{name}' has {len(column)} items for {count} trees")
+    return column
+
+
+def _table(
+    message: dict[str, Any], name: str, count: int, cap: int, types: set[type]
+) -> list[list[Any]]:
+    """A table of 1..``count`` arrays, each of at most ``cap`` unique items of these types."""
+    table = message.get(name)
+    if not isinstance(table, list) or not table or not set(map(type, table)) <= {list}:
+        raise DecodeError("malformed", f"'{name}' must be a non-empty array of arrays")
+    if len(table) > count:
+        raise DecodeError("limit", f"{len(table)} entries of '{name}' for {count} trees")
+    for items in table:
+        if not set(map(type, items)) <= types:
+            raise DecodeError(
+                "malformed", f"the items of '{name}' must be {sorted(map(str, types))}"
+            )
+        if len(items) > cap:
+            raise DecodeError("limit", f"{len(items)} items in an entry of '{name}', over {cap}")
+        if len(set(items)) != len(items):
+            raise DecodeError("invalid", f"the items of each entry of '{name}' must be unique")
+    return table
+
+
+def _read_columns(message: dict[str, Any]) -> tuple[list[int], list[int], list[int]]:
+    """Check a bundle's per-tree columns and tables; return each tree's node count, class count
+    and feature count."""
+    nodes = message.get("nodes")
+    if not isinstance(nodes, list) or not nodes or set(map(type, nodes)) != {int}:
+        raise DecodeError("malformed", "a tree bundle needs a non-empty 'nodes' array of integers")
+    count = len(nodes)
+    if count > MAX_TREES:
+        raise DecodeError("limit", f"{count} trees in a bundle, over {MAX_TREES}")
+    if min(nodes) < 1 or max(nodes) > MAX_NODES:
+        raise DecodeError("limit", f"a tree has 1..{MAX_NODES} nodes")
+    fitness = _column(message, "fitness", count, _NUMBER)
+    if not all(map(math.isfinite, fitness)):
+        raise DecodeError("malformed", "'fitness' must be finite numbers")
+    if not all(_column(message, "origin", count, {str})):
+        raise DecodeError("malformed", "'origin' must be non-empty strings")
+    age = _column(message, "age", count, {int})
+    if min(age) < 0 or max(age) > MAX_SEQ:
+        raise DecodeError("malformed", f"'age' must be integers in [0, {MAX_SEQ}]")
+    names = _table(message, "feature_sets", count, MAX_FEATURES, {str})
+    labels = _table(message, "class_sets", count, MAX_CLASSES, _LABEL_TYPES)
+    floats = [x for x in itertools.chain.from_iterable(labels) if type(x) is float]
+    if not all(map(math.isfinite, floats)):
         raise DecodeError("invalid", "class labels must be finite")
-    if len(set(classes)) != width:
-        raise DecodeError("invalid", "class labels must be unique")
-    wire_feature = record.get("feature")
-    shape = wire_feature.get("shape") if isinstance(wire_feature, dict) else None
-    if not (isinstance(shape, list) and len(shape) == 1 and type(shape[0]) is int):
-        raise DecodeError("malformed", "array 'feature' must have a shape [n]")
-    n = shape[0]
-    if not 1 <= n <= MAX_NODES:
-        raise DecodeError("limit", f"a tree has 1..{MAX_NODES} nodes, got {n}")
-    flat, table = [n], [n, width]
-    for name, dtype, itemsize, is_table in _ARRAY_SPECS:
-        wire = record.get(name)
-        if not isinstance(wire, dict):
-            raise DecodeError("malformed", f"array '{name}' must be a map")
-        if wire.get("dtype") != dtype:
-            raise DecodeError("malformed", f"array '{name}' must have dtype {dtype!r}")
-        expected = table if is_table else flat
-        if wire.get("shape") != expected:
-            raise DecodeError("invalid", f"array '{name}' must have shape {expected}")
-        data = wire.get("data")
-        if type(data) is not bytes or len(data) != (n * width if is_table else n) * itemsize:
-            raise DecodeError("invalid", f"array '{name}' must hold exactly {expected} {dtype}")
-    tree = {"features": features, "classes": classes}
-    return n, {"tree": tree, "fitness": fitness, "origin": origin, "age": age}
+    n_features = _lengths(message, "feature_set", count, names)
+    widths = _lengths(message, "class_set", count, labels)
+    return nodes, widths, n_features
 
 
-def _is_float(value: Any) -> bool:
-    return type(value) is float
+def _lengths(message: dict[str, Any], name: str, count: int, table: list[list[Any]]) -> list[int]:
+    """Check the column ``name`` of indices into ``table``; return the lengths they select."""
+    index = _column(message, name, count, {int})
+    if min(index) < 0 or max(index) >= len(table):
+        raise DecodeError("invalid", f"'{name}' indices must be in [0, {len(table)})")
+    sizes = list(map(len, table))
+    return [sizes[i] for i in index]
+
+
+def _read_arrays(
+    message: dict[str, Any], nodes: list[int], widths: list[int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The node arrays of all trees, checked for length: ``ints`` (3, N) feature, left, right
+    and ``floats`` the N thresholds then all counts, in one writable buffer."""
+    n_nodes = sum(nodes)
+    n_cells = sum(map(operator.mul, nodes, widths))
+    parts = []
+    # floats first: the ints that follow start 8-byte aligned
+    for name, items in (
+        ("threshold", n_nodes),
+        ("counts", n_cells),
+        ("feature", n_nodes),
+        ("left", n_nodes),
+        ("right", n_nodes),
+    ):
+        data = message.get(name)
+        if type(data) is not bytes:
+            raise DecodeError("malformed", f"'{name}' must be a binary")
+        if len(data) != items * int(TREE_ARRAYS[name][-1]):
+            raise DecodeError("invalid", f"'{name}' must hold exactly {items} {TREE_ARRAYS[name]}")
+        parts.append(data)
+    buffer = bytearray().join(parts)  # writable, so frombuffer needs no further copy
+    n_floats = n_nodes + n_cells
+    floats = np.frombuffer(buffer, _FLOAT, n_floats)
+    ints = np.frombuffer(buffer, _INT, 3 * n_nodes, offset=8 * n_floats).reshape(3, n_nodes)
+    return ints, floats
 
 
 #: the number of true values: a fast C call, where ndarray.any/all go through Python wrappers
@@ -372,24 +426,24 @@ _isfinite = np.isfinite
 
 
 def _check_forest(
-    ints: np.ndarray, floats: np.ndarray, n_nodes: int, heads: list[tuple[int, dict[str, Any]]]
+    ints: np.ndarray, floats: np.ndarray, sizes: list[int], n_features: list[int]
 ) -> None:
     """Every tree is a real binary tree rooted at its node 0: children after parents and inside
     the tree, one parent each, depth <= MAX_DEPTH, features in range, finite numbers.
 
     ``ints``: (3, N) feature, left, right of all trees' N nodes, concatenated (child indices
-    local to each tree); ``floats``: the N thresholds, then all counts. Written for a small,
-    fixed number of whole-array numpy calls per bundle (their fixed cost dominates): no per-tree
-    loop, no gathering of the internal nodes. Each step says which rule of docs/wire.md it is.
+    local to each tree); ``floats``: the N thresholds, then all counts; ``sizes`` and
+    ``n_features``: each tree's node count and feature count. Written for a small, fixed number
+    of whole-array numpy calls per bundle (their fixed cost dominates): no per-tree loop, no
+    gathering of the internal nodes. Each step says which rule of docs/wire.md it is.
     """
+    n_nodes = ints.shape[1]
     if _count(_isfinite(floats)) != floats.shape[0]:
         if _count(_isfinite(floats[:n_nodes])) != n_nodes:
             raise DecodeError("invalid", "thresholds must be finite")
         raise DecodeError("invalid", "counts must be finite and >= 0")
     if floats.shape[0] > n_nodes and _min(floats[n_nodes:]) < 0.0:
         raise DecodeError("invalid", "counts must be finite and >= 0")
-    sizes = [head[0] for head in heads]
-    n_features = [len(head[1]["tree"]["features"]) for head in heads]
     n_trees = len(sizes)
     feature, children = ints[0], ints[1:]
     if _min(feature) < -1:
@@ -452,7 +506,8 @@ def _check_forest(
             parent -= np.arange(1, n_trees + 1).repeat(size + 1)
         else:
             parent -= 1
-        parent[keys] = node  # the leaves' writes land on the null keys, never read
+        parent[keys[0]] = node  # the leaves' writes land on the null keys, never read
+        parent[keys[1]] = node  # (two 1-d writes: faster than one broadcast write)
         _check_depth(parent[local + shift], start)  # by node
 
 

@@ -46,7 +46,7 @@ log = logging.getLogger("swarm.exchange")
 #: channel a message arrived on -> the message kind it must carry
 _KIND_OF = {**{channel: channel for channel in CHANNELS}, BEST: "trees"}
 MAX_EVENTS = 4096
-SEEN_BUNDLES = 64       # bundle seqs remembered per sender, to drop a bundle seen twice
+SEEN_BUNDLES = 64  # bundle seqs remembered per sender, to drop a bundle seen twice
 
 
 class Mesh:
@@ -73,7 +73,7 @@ class Mesh:
         self._to_query: list[str] = []
         self._clocks: dict[str, float] = {}
         self._poses: dict[str, tuple[float, float, float, float]] = {}
-        self._tree_seqs: dict[str, deque[int]] = {}   # recent bundle seqs seen per sender
+        self._tree_seqs: dict[str, deque[int]] = {}  # recent bundle seqs seen per sender
         self._bundles: deque[tuple[str, str, bytes]] = deque()  # raw, decoded in take_trees
         self._offers: list[dict[str, Any]] = []
         self._warned: set[tuple[str, str]] = set()
@@ -89,10 +89,16 @@ class Mesh:
     def _declare(self) -> None:
         session, keys = self._session, self.keys
         # trees and clock ticks must never be dropped under load (the default congestion control
-        # drops): a lost bundle or tick changes what a peer learns, and so its run; poses may drop
+        # drops): a lost bundle or tick changes what a peer learns, and so its run; poses may drop.
+        # express: each message leaves at once instead of waiting to share a batch (latency first)
         self._publishers = {
-            ch: session.declare_publisher(keys.own(ch), congestion_control=(
-                zenoh.CongestionControl.DROP if ch == "pose" else zenoh.CongestionControl.BLOCK))
+            ch: session.declare_publisher(
+                keys.own(ch),
+                congestion_control=(
+                    zenoh.CongestionControl.DROP if ch == "pose" else zenoh.CongestionControl.BLOCK
+                ),
+                express=True,
+            )
             for ch in CHANNELS
         }
         self._subscribers = [

@@ -23,8 +23,9 @@ def offer(tree=None, **extra):
 
 def raw_bundle(*trees, **header):
     """An unvalidated bundle message (a dict) to tamper with, then pack()."""
-    message = {"v": 1, "k": "trees", "from": "r0", "seq": 1, "t": 0.0, **header}
-    message["trees"] = [codec.tree_record(offer(t)) for t in (trees or [random_tree(RNG, 21)])]
+    message = {"v": codec.WIRE_VERSION, "k": "trees", "from": "r0", "seq": 1, "t": 0.0, **header}
+    offers = [offer(t) for t in (trees or [random_tree(RNG, 21)])]
+    message.update(codec.bundle_fields(offers)[0])
     return message
 
 
@@ -83,6 +84,28 @@ def test_tree_bundle_round_trip_keeps_arrays_types_and_metadata():
             np.testing.assert_array_equal(array, sent["tree"][name])
 
 
+def test_trees_with_different_names_and_labels_share_tables_but_not_lists():
+    a, b = random_tree(RNG, 7, n_features=3, n_classes=2), random_tree(RNG, 9, n_classes=3)
+    b["classes"] = ["x", "y", "z"]
+    c = random_tree(RNG, 5, n_features=3, n_classes=2)
+    data = codec.encode_trees("r1", 0, 0.0, [offer(a), offer(b), offer(c)])
+    message = msgpack.unpackb(data)
+    assert message["feature_set"] == [0, 1, 0] and message["class_set"] == [0, 1, 0]
+    assert len(message["feature_sets"]) == len(message["class_sets"]) == 2
+    got = [o["tree"] for o in decode(data).offers]
+    for sent, tree in zip((a, b, c), got, strict=True):
+        assert tree["classes"] == sent["classes"] and tree["features"] == sent["features"]
+        np.testing.assert_array_equal(tree["counts"], sent["counts"])
+    assert got[0]["features"] is not got[2]["features"]  # one list per tree, as callers expect
+
+
+def test_labels_equal_in_value_but_not_in_type_stay_apart():
+    a, b = random_tree(RNG, 3, n_classes=2), random_tree(RNG, 3, n_classes=2)
+    a["classes"], b["classes"] = [0, 1], [0.0, 1.0]
+    got = decode(codec.encode_trees("r1", 0, 0.0, [offer(a), offer(b)])).offers
+    assert [type(o["tree"]["classes"][0]) for o in got] == [int, float]
+
+
 @pytest.mark.parametrize("classes", [["rock", "sand"], [0.1, 0.5], [-3, "mixed"], []])
 def test_labels_of_any_plain_type_and_a_classless_leaf(classes):
     tree = {
@@ -122,8 +145,13 @@ def test_pose_clock_and_goodbye_round_trip():
 def test_unknown_fields_are_ignored_for_forward_compatibility():
     message = raw_bundle()
     message["extra"] = [1, 2]
-    message["trees"][0]["note"] = "x"
     assert decode(pack(message)).kind == "trees"
+
+
+def test_version_1_is_refused():
+    v1 = bytes.fromhex("86a17601a16ba5747265657391")  # a version-1 bundle's first bytes
+    assert reason_of(pack({"v": 1, "k": "trees", "from": "r0", "seq": 1, "t": 0.0})) == "version"
+    assert reason_of(v1) in {"version", "malformed"}
 
 
 def test_encoder_refuses_what_the_decoder_would():
@@ -160,16 +188,22 @@ def test_too_deep():
 
 def test_string_too_long():
     message = raw_bundle()
-    message["trees"][0]["origin"] = "o" * (codec.MAX_STR + 1)
+    message["origin"] = ["o" * (codec.MAX_STR + 1)]
     assert reason_of(pack(message)) == "limit"
 
 
 def test_too_many_features_and_classes():
     message = raw_bundle()
-    message["trees"][0]["features"] = [f"f{i}" for i in range(codec.MAX_FEATURES + 1)]
+    message["feature_sets"] = [[f"f{i}" for i in range(codec.MAX_FEATURES + 1)]]
     assert reason_of(pack(message)) == "limit"
     message = raw_bundle()
-    message["trees"][0]["classes"] = list(range(codec.MAX_CLASSES + 1))
+    message["class_sets"] = [list(range(codec.MAX_CLASSES + 1))]
+    assert reason_of(pack(message)) == "limit"
+
+
+def test_more_table_entries_than_trees():
+    message = raw_bundle()
+    message["feature_sets"] = message["feature_sets"] * 2
     assert reason_of(pack(message)) == "limit"
 
 
@@ -184,67 +218,87 @@ def test_oversized_array_header_allocates_nothing():
 
 def tampered(mutate) -> str:
     message = raw_bundle(random_tree(RNG, 21))
-    mutate(message, message["trees"][0])
+    mutate(message)
     return reason_of(pack(message))
 
 
-def set_array(record, name, array):
-    dtype = codec.TREE_ARRAYS[name][0]
-    record[name]["data"] = np.asarray(array, dtype=dtype).tobytes()
+def set_array(message, name, array):
+    message[name] = np.asarray(array, dtype=codec.TREE_ARRAYS[name]).tobytes()
 
 
-def get_array(record, name):
-    dtype = codec.TREE_ARRAYS[name][0]
-    return np.frombuffer(record[name]["data"], dtype=dtype).copy()
+def get_array(message, name):
+    return np.frombuffer(message[name], dtype=codec.TREE_ARRAYS[name]).copy()
 
 
 def with_array(name, change):
-    def mutate(_, record):
-        array = get_array(record, name)
+    def mutate(message):
+        array = get_array(message, name)
         change(array)
-        set_array(record, name, array)
+        set_array(message, name, array)
 
     return mutate
 
 
-def first_internal(record) -> int:
-    return int(np.flatnonzero(get_array(record, "left") != -1)[0])
+def put(**fields):
+    return lambda m: m.update(fields)
 
 
 CASES = {
-    "version": (lambda m, r: m.update(v=2), "version"),
-    "version_bool": (lambda m, r: m.update(v=True), "version"),
-    "no_version": (lambda m, r: m.pop("v"), "version"),
-    "kind": (lambda m, r: m.update(k="weather"), "kind"),
-    "no_sender": (lambda m, r: m.pop("from"), "malformed"),
-    "negative_seq": (lambda m, r: m.update(seq=-1), "malformed"),
-    "nan_time": (lambda m, r: m.update(t=float("nan")), "malformed"),
-    "no_trees": (lambda m, r: m.update(trees=[]), "malformed"),
-    "tree_not_map": (lambda m, r: m["trees"].append(3), "malformed"),
-    "inf_fitness": (lambda m, r: r.update(fitness=float("inf")), "malformed"),
-    "negative_age": (lambda m, r: r.update(age=-1), "malformed"),
-    "feature_names_not_str": (lambda m, r: r.update(features=[1, 2]), "malformed"),
-    "duplicate_features": (lambda m, r: r.update(features=["a"] * len(r["features"])), "invalid"),
-    "duplicate_classes": (lambda m, r: r.update(classes=[1, 1, 2, 3]), "invalid"),
-    "bool_class": (lambda m, r: r.update(classes=[True, 2, 3, 4]), "malformed"),
-    "nan_class": (lambda m, r: r.update(classes=[float("nan"), 2, 3, 4]), "invalid"),
-    "wrong_dtype": (lambda m, r: r["left"].update(dtype="<i8"), "malformed"),
-    "big_endian": (lambda m, r: r["threshold"].update(dtype=">f8"), "malformed"),
-    "array_not_map": (lambda m, r: r.update(right=b"1234"), "malformed"),
-    "short_data": (lambda m, r: r["threshold"].update(data=r["threshold"]["data"][:-8]), "invalid"),
-    "shape_mismatch": (lambda m, r: r["right"].update(shape=[20]), "invalid"),
-    "counts_width": (lambda m, r: r["counts"].update(shape=[21, 3]), "invalid"),
+    "version_1": (put(v=1), "version"),
+    "version_3": (put(v=3), "version"),
+    "version_bool": (put(v=True), "version"),
+    "no_version": (lambda m: m.pop("v"), "version"),
+    "kind": (put(k="weather"), "kind"),
+    "no_sender": (lambda m: m.pop("from"), "malformed"),
+    "negative_seq": (put(seq=-1), "malformed"),
+    "nan_time": (put(t=float("nan")), "malformed"),
+    "no_trees": (put(nodes=[]), "malformed"),
+    "no_nodes": (lambda m: m.pop("nodes"), "malformed"),
+    "nodes_not_ints": (put(nodes=["21"]), "malformed"),
+    "nodes_bool": (put(nodes=[True]), "malformed"),
+    "zero_nodes": (put(nodes=[0]), "limit"),
+    "nodes_mismatch": (put(nodes=[19]), "invalid"),
+    "two_trees_claimed": (put(nodes=[11, 10]), "invalid"),
+    "inf_fitness": (put(fitness=[float("inf")]), "malformed"),
+    "fitness_not_array": (put(fitness=0.5), "malformed"),
+    "fitness_missing_item": (put(fitness=[]), "invalid"),
+    "fitness_extra_item": (put(fitness=[0.5, 0.5]), "invalid"),
+    "empty_origin": (put(origin=[""]), "malformed"),
+    "origin_not_str": (put(origin=[7]), "malformed"),
+    "negative_age": (put(age=[-1]), "malformed"),
+    "age_too_big": (put(age=[1 << 63]), "malformed"),
+    "age_float": (put(age=[1.0]), "malformed"),
+    "feature_names_not_str": (put(feature_sets=[[1, 2]]), "malformed"),
+    "feature_sets_not_nested": (put(feature_sets=["a", "b"]), "malformed"),
+    "no_feature_sets": (put(feature_sets=[]), "malformed"),
+    "duplicate_features": (put(feature_sets=[["a"] * 8]), "invalid"),
+    "feature_set_out_of_range": (put(feature_set=[1]), "invalid"),
+    "feature_set_negative": (put(feature_set=[-1]), "invalid"),
+    "class_set_out_of_range": (put(class_set=[1]), "invalid"),
+    "class_set_bool": (put(class_set=[False]), "malformed"),
+    "duplicate_classes": (put(class_sets=[[1, 1, 2, 3]]), "invalid"),
+    "equal_int_and_float_classes": (put(class_sets=[[1, 1.0, 2, 3]]), "invalid"),
+    "bool_class": (put(class_sets=[[True, 2, 3, 4]]), "malformed"),
+    "nan_class": (put(class_sets=[[float("nan"), 2, 3, 4]]), "invalid"),
+    "unhashable_class": (put(class_sets=[[[1], 2, 3, 4]]), "malformed"),
+    "array_not_bin": (put(right=b"1234".decode()), "malformed"),
+    "array_as_list": (put(left=[1, 2]), "malformed"),
+    "no_counts": (lambda m: m.pop("counts"), "malformed"),
+    "short_data": (lambda m: m.update(threshold=m["threshold"][:-8]), "invalid"),
+    "long_data": (lambda m: m.update(feature=m["feature"] + b"\0\0\0\0"), "invalid"),
+    "counts_width": (put(class_sets=[[0, 1, 2]]), "invalid"),
     "nan_threshold": (with_array("threshold", lambda a: a.__setitem__(3, np.nan)), "invalid"),
     "inf_threshold": (with_array("threshold", lambda a: a.__setitem__(0, np.inf)), "invalid"),
     "negative_count": (with_array("counts", lambda a: a.__setitem__(5, -1.0)), "invalid"),
     "nan_count": (with_array("counts", lambda a: a.__setitem__(5, np.nan)), "invalid"),
+    "inf_count": (with_array("counts", lambda a: a.__setitem__(5, np.inf)), "invalid"),
     "feature_out_of_range": (with_array("feature", lambda a: a.__setitem__(0, 8)), "invalid"),
     "feature_below_minus_one": (with_array("feature", lambda a: a.__setitem__(0, -2)), "invalid"),
     "leaf_with_feature": (with_array("feature", lambda a: a.__setitem__(-1, 0)), "invalid"),
     "child_out_of_range": (with_array("left", lambda a: a.__setitem__(0, 21)), "invalid"),
     "child_negative": (with_array("left", lambda a: a.__setitem__(0, -5)), "invalid"),
     "child_before_parent": (
-        lambda m, r: with_array("right", lambda a: a.__setitem__(a[0], 0))(m, r),
+        lambda m: with_array("right", lambda a: a.__setitem__(a[0], 0))(m),
         "invalid",
     ),
     "cycle_to_self": (with_array("left", lambda a: a.__setitem__(0, 0)), "invalid"),
@@ -258,26 +312,45 @@ def test_every_rule_is_enforced_with_its_reason(case):
 
 
 def test_two_parents_for_one_node():
-    def mutate(_, record):
-        left, right = get_array(record, "left"), get_array(record, "right")
+    def mutate(message):
+        left, right = get_array(message, "left"), get_array(message, "right")
         right[0] = left[0]  # node 0 points twice at the same child; one node loses its parent
-        set_array(record, "right", right)
+        set_array(message, "right", right)
 
     assert tampered(mutate) == "invalid"
 
 
 def test_shared_child_between_two_internal_nodes():
-    def mutate(_, record):
-        left = get_array(record, "left")
+    def mutate(message):
+        left = get_array(message, "left")
         internal = np.flatnonzero(left != -1)
         a, b = internal[-2], internal[-1]
         if left[a] > b:  # keep children after parents so only the sharing rule is broken
             left[b] = left[a]
         else:
             left[a] = left[b]
-        set_array(record, "left", left)
+        set_array(message, "left", left)
 
     assert tampered(mutate) == "invalid"
+
+
+def test_child_index_inside_the_bundle_but_outside_its_tree():
+    # tree 0's root points at a node index that is valid only in the concatenated arrays
+    message = raw_bundle(random_tree(RNG, 5), random_tree(RNG, 5))
+    left = get_array(message, "left")
+    left[0] = 6
+    set_array(message, "left", left)
+    assert reason_of(pack(message)) == "invalid"
+
+
+def test_feature_range_is_per_tree():
+    # tree 1 has 3 features, tree 0 has 8: index 5 is fine in tree 0 only
+    small = random_tree(RNG, 5, n_features=3)
+    message = raw_bundle(random_tree(RNG, 5), small)
+    feature = get_array(message, "feature")
+    feature[5 + int(np.flatnonzero(small["feature"] >= 0)[0])] = 5
+    set_array(message, "feature", feature)
+    assert reason_of(pack(message)) == "invalid"
 
 
 @pytest.mark.parametrize(
@@ -343,12 +416,23 @@ def test_fuzz_mutated_messages(data, edits, mode):
 def test_fuzz_structured_tampering(data):
     """Random edits to decoded fields (not bytes) still only ever give the named error."""
     message = copy.deepcopy(msgpack.unpackb(VALID[0]))
-    record = message["trees"][data.draw(st.integers(0, 2))]
-    name = data.draw(st.sampled_from(sorted(codec.TREE_ARRAYS)))
-    array = get_array(record, name)
-    index = data.draw(st.integers(0, array.size - 1))
-    array[index] = data.draw(st.integers(-3, 40) if array.dtype.kind == "i" else st.floats())
-    set_array(record, name, array)
+    if data.draw(st.booleans()):
+        name = data.draw(st.sampled_from(sorted(codec.TREE_ARRAYS)))
+        array = get_array(message, name)
+        index = data.draw(st.integers(0, array.size - 1))
+        array[index] = data.draw(st.integers(-3, 40) if array.dtype.kind == "i" else st.floats())
+        set_array(message, name, array)
+    else:  # a column or table item replaced by any small value
+        name = data.draw(st.sampled_from([*codec.TREE_COLUMNS, "feature_sets", "class_sets"]))
+        items = message[name]
+        value = st.one_of(
+            st.none(), st.booleans(), st.integers(-2, 5), st.floats(), st.text(max_size=3),
+            st.lists(st.integers(-1, 3), max_size=3),
+        )  # fmt: skip
+        if data.draw(st.booleans()) or not items:
+            items.append(data.draw(value))
+        else:
+            items[data.draw(st.integers(0, len(items) - 1))] = data.draw(value)
     decode_or_named_error(pack(message))
 
 

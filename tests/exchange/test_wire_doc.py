@@ -1,15 +1,17 @@
 """docs/wire.md stays true: its hex example is what the encoder writes, its msgpack-only decoder
-decodes it and agrees with the reference decoder."""
+decodes it and agrees with the reference decoder, on what it accepts and on what it refuses."""
 
 from __future__ import annotations
 
 import re
 from pathlib import Path
 
+import msgpack
 import numpy as np
+import pytest
 
 from swarm.exchange import codec
-from swarm.exchange.testing import random_offers
+from swarm.exchange.testing import random_offers, random_tree
 
 DOC = (Path(__file__).resolve().parents[2] / "docs" / "wire.md").read_text()
 
@@ -39,16 +41,39 @@ def test_the_hex_examples_are_what_the_encoder_writes():
     }
     offer = {"tree": tree, "fitness": 0.75, "origin": "r1", "age": 2}
     bundle, clock = hex_blocks()
-    assert bundle == codec.encode_trees("r1", 7, 12.5, [offer]) and len(bundle) == 376
+    assert bundle == codec.encode_trees("r1", 7, 12.5, [offer]) and len(bundle) == 295
     assert clock == codec.encode_clock("r1", 8, 12.5)
 
 
 def test_the_outside_decoder_agrees_with_the_reference_decoder():
     decode_bundle = outside_decoder()
-    data = codec.encode_trees("r1", 1, 0.0, random_offers(np.random.default_rng(2), n_trees=4))
+    offers = random_offers(np.random.default_rng(2), n_trees=4)
+    other = random_tree(np.random.default_rng(3), 9, n_features=3, n_classes=2)
+    other["classes"] = ["rock", "sand"]
+    offers.insert(1, {"tree": other, "fitness": 0.5, "origin": "r7", "age": 9})
+    data = codec.encode_trees("r1", 1, 0.0, offers)
     theirs = decode_bundle(data)
     ours = codec.decode(data).offers
     for a, b in zip(theirs, ours, strict=True):
-        assert a["left"] == b["tree"]["left"].tolist()
+        for name in ("feature", "threshold", "left", "right"):
+            assert a[name] == b["tree"][name].tolist()
         assert a["counts"] == b["tree"]["counts"].ravel().tolist()
-        assert a["features"] == b["tree"]["features"] and a["fitness"] == b["fitness"]
+        assert a["features"] == b["tree"]["features"] and a["classes"] == b["tree"]["classes"]
+        assert (a["fitness"], a["origin"], a["age"]) == (b["fitness"], b["origin"], b["age"])
+
+
+def test_the_outside_decoder_refuses_what_breaks_a_rule():
+    decode_bundle = outside_decoder()
+    good = msgpack.unpackb(hex_blocks()[0])
+    for change in (
+        {"v": 1},
+        {"nodes": [4]},
+        {"class_set": [1]},
+        {"left": good["right"]},
+        {"threshold": good["threshold"][:-8] + b"\x00" * 6 + b"\xf0\x7f"},  # the last: inf
+    ):
+        bad = msgpack.packb({**good, **change})
+        with pytest.raises(ValueError):
+            decode_bundle(bad)
+        with pytest.raises(codec.DecodeError):  # as the reference decoder does
+            codec.decode(bad)
