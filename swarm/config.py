@@ -113,7 +113,7 @@ class AgentConfig(_Section):
     goal_radius: float = 0.8           # a goal counts as reached within this distance, m
     replan_period: float = 2.0         # sim seconds between belief refreshes and replans
     share_period: float = 2.0          # sim seconds between tree bundles sent (exchange mode)
-    share_trees: int = 3               # how many of the fittest trees go in a bundle
+    share_trees: int = 1               # how many of its own fittest trees go in a bundle
     lag_bound: float = 1.0             # never run more sim seconds ahead of the slowest live peer
     checkpoint_period: float = 5.0     # sim seconds between forest checkpoints
     telemetry_period: float = 0.5      # sim seconds between rerun logs

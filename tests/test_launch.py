@@ -127,15 +127,25 @@ def test_sigterm_to_the_launcher_stops_its_agents(tmp_path, launches):
     assert {saved[r]["status"] for r in saved} == {"terminated"}   # they saved on the way out
 
 
-def test_an_exchange_run_repeats_exactly_with_its_seed(tmp_path, launches):
+def test_an_exchange_run_repeats_exactly_with_its_seed_even_under_load(tmp_path, launches):
+    """Three robots, run twice: the second time beside two busy processes (started and killed
+    here by pid), so the agents run at other speeds and messages arrive at other moments."""
     outcomes = []
     for k in range(2):
-        run = launches(tmp_path / f"run{k}", "-n", "2", "--map", "islands", "--mode",
-                       "exchange", "--seed", "3", "--time-limit", "40")
-        code, _, err = run.wait()
+        burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+                   for _ in range(2 * k)]
+        try:
+            run = launches(tmp_path / f"run{k}", "-n", "3", "--map", "islands", "--mode",
+                           "exchange", "--seed", "3", "--time-limit", "40")
+            code, _, err = run.wait()
+        finally:
+            for burner in burners:
+                burner.kill()
+                burner.wait(timeout=10)
         assert code == 0, err
         outcomes.append({r: (rec["goal_times"], rec["distance"], rec["samples"],
-                             rec["trees_adopted"], rec["accuracy"])
+                             rec["trees_adopted"], rec["accuracy"],
+                             [t for t, _ in rec["adoptions"]])
                          for r, rec in run.records().items()})
     assert outcomes[0] == outcomes[1]
     assert all(o[3] > 0 for o in outcomes[0].values())      # and trees did cross

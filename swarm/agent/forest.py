@@ -122,6 +122,10 @@ class EvolutionaryForest:
         Fewest reservoir samples on each side of a new split.
     n_voters
         Fittest trees that vote (None: half the population).
+    class_quorum
+        Share of the vote's weight that must know a class for its votes to count in full; a class
+        known by fewer voters (one robot's adopted trees, say) counts in proportion, so that a
+        lone tree's guess does not outvote what the whole forest knows (0: count it in full).
     buffer_size
         Recent samples kept to score adopted trees.
     feature_names
@@ -154,6 +158,7 @@ class EvolutionaryForest:
         max_depth: int = 16,
         min_samples_leaf: int = 2,
         n_voters: int | None = None,
+        class_quorum: float = 0.0,
         buffer_size: int = 256,
         feature_names: Sequence[str] | None = None,
     ):
@@ -161,6 +166,8 @@ class EvolutionaryForest:
             raise ValueError("need n_trees >= 2 and 1 <= k < n_trees")
         if not 0.0 < fitness_rate <= 1.0 or not 0.0 < feature_fraction <= 1.0:
             raise ValueError("fitness_rate and feature_fraction must be in (0, 1]")
+        if not 0.0 <= class_quorum <= 1.0:
+            raise ValueError("class_quorum must be in [0, 1]")
         if reservoir_size < 2 or max_nodes < 1 or n_parents < 1 or n_parents >= n_trees:
             raise ValueError("need reservoir_size >= 2, max_nodes >= 1, 1 <= n_parents < n_trees")
         self.seed = seed
@@ -177,6 +184,7 @@ class EvolutionaryForest:
         self.max_depth = max_depth
         self.min_samples_leaf = min_samples_leaf
         self.n_voters = n_voters
+        self.class_quorum = class_quorum
         self.buffer_size = buffer_size
         self.feature_names = None if feature_names is None else [str(f) for f in feature_names]
 
@@ -800,6 +808,7 @@ class EvolutionaryForest:
         # a tree votes on a class only if it has seen it: not knowing is not evidence against
         knows = self._pack.counts[self._pack.off[voters]] > 0  # (V, C), from each root's counts
         weight = (w[:, :, 0:1] * knows[None]).sum(axis=1)      # (n, C)
+        weight = np.maximum(weight, self.class_quorum * w[:, :, 0].sum(axis=1, keepdims=True))
         votes = np.where(weight > 0, votes / np.where(weight > 0, weight, 1.0), 0.0)
         s = votes.sum(axis=1, keepdims=True)
         return np.where(s > 0, votes / np.where(s > 0, s, 1.0), 1.0 / C)

@@ -24,7 +24,7 @@ from swarm.agent import checkpoint, truth
 from swarm.agent.controller import PathFollower, StuckDetector
 from swarm.agent.forest import EvolutionaryForest
 from swarm.agent.gossip import Gossip
-from swarm.agent.planner import NoPath, cell_costs, plan, with_clearance
+from swarm.agent.planner import NoPath, cell_costs, path_cost, plan, with_clearance
 from swarm.agent.telemetry import NullRecorder
 from swarm.agent.tree import Tree, TreeFormatError
 from swarm.config import AgentConfig
@@ -38,11 +38,17 @@ MAX_STUCK_LOG = 50          # stuck events whose (t, x, y, yaw) the record keeps
 RECOVERY_DISTANCE = 0.3     # ... or until this far (m) from where it got stuck
 OFF_PATH = 1.5              # metres off the planned path that force a replan
 REPLAN_CHANGE = 0.002       # share of cells whose believed cost changed by half that forces one
+SWITCH_GAIN = 0.2           # a changed belief swaps the path only for one this much cheaper
 FOREST_LOG_PERIOD = 1.0     # sim seconds between forest statistics logged to rerun
 SURPRISE_PERIOD = 0.5       # sim seconds between belief refreshes forced by surprising samples
 CLOCK_PERIOD = 0.1          # sim seconds between clock ticks sent to peers
 PROGRESS_PERIOD = 10.0      # sim seconds between progress lines
 STARTUP_WAIT = 60.0         # wall seconds to wait for the expected peers to appear
+#: the forest a robot learns with (``[forest]`` overrides): a robot labels a cell or two a second,
+#: so every tree gets most samples and grows at each one, on all features, down to one-sample
+#: leaves; a class known to few voters (a peer's adopted trees) counts in proportion to them
+ROBOT_FOREST = {"k": 15, "mutation_period": 1, "min_samples_leaf": 1, "feature_fraction": 1.0,
+                "class_quorum": 0.5}
 PEER_WAIT = 120.0           # wall seconds a live but silent peer may hold this one back
 
 
@@ -103,7 +109,8 @@ class Agent:
         self.progress = progress or (lambda line: None)
         self.id = gossip.agent_id if gossip is not None else f"robot{cfg.robot}"
         self.learns = cfg.mode in ("solo", "exchange")
-        self.forest = EvolutionaryForest(seed=robot_seeds(cfg.seed, cfg.robot)[1], **cfg.forest)
+        self.forest = EvolutionaryForest(seed=robot_seeds(cfg.seed, cfg.robot)[1],
+                                         **{**ROBOT_FOREST, **cfg.forest})
         if resume:
             self._resume()
         self.goals = [tuple(g) for g in self.map.goals[cfg.robot]]
@@ -124,6 +131,7 @@ class Agent:
         self._stuck = StuckDetector()
         self._labeler = Labeler()
         self._costs = np.ones(self.map.shape)
+        self._path: list[tuple[int, int]] = []      # the cells of the path being followed
         self._seen_trees: set[str] = set()
         self._pending: list[dict[str, Any]] = []
         self._stop = False
@@ -154,7 +162,7 @@ class Agent:
         next_surprise = 0.0
         last_xy = (obs.x, obs.y)
         self._refresh_belief(obs.time)
-        self._replan(obs, goal)
+        self._replan(obs, goal, force=True)
         while goal < len(self.goals) and obs.time < cfg.time_limit and not self._stop:
             if self.gossip is not None and obs.time >= next_clock:
                 self.gossip.publish_clock(obs.time)
@@ -166,7 +174,7 @@ class Agent:
             self.record.distance += math.hypot(obs.x - last_xy[0], obs.y - last_xy[1])
             last_xy = (obs.x, obs.y)
 
-            replan = False
+            replan = force = False
             surprised = self._learn(self._labeler.update(obs))
             forward = command[0] + command[1] > 0
             if obs.bump is not None:
@@ -177,7 +185,7 @@ class Agent:
                 escape = self._on_stuck(obs) if stuck else ESCAPES[0]
                 recover_until, backed_from = t + escape[1], (obs.x, obs.y)
                 recovery = tuple(cfg.cruise_speed * v for v in escape[0])
-                replan = True
+                replan = force = True
             elif t < recover_until and math.hypot(obs.x - backed_from[0],
                                                   obs.y - backed_from[1]) >= RECOVERY_DISTANCE:
                 recover_until = t
@@ -191,15 +199,17 @@ class Agent:
                 goal += 1
                 if goal == len(self.goals):
                     break
-                replan = True
+                replan = force = True
             if self.gossip is not None and t >= next_share:
                 self._share(t)
                 next_share += cfg.share_period
             if t >= next_replan:
                 replan |= self._refresh_belief(t)
                 next_replan += cfg.replan_period
-            if replan or (t >= recover_until and self._follower.off_path > OFF_PATH):
-                self._replan(obs, goal)
+            if t >= recover_until and self._follower.off_path > OFF_PATH:
+                replan = force = True
+            if replan:
+                self._replan(obs, goal, force)
             if t < recover_until:
                 command = recovery
             else:
@@ -218,8 +228,8 @@ class Agent:
         self.record.finished = goal == len(self.goals)
         self.record.status = ("finished" if self.record.finished else
                               "terminated" if self._stop else "time_limit")
-        if self.gossip is not None and self.learns:
-            self._publish(self.record.sim_time)
+        # no last bundle at the finish: its time is off the share grid, so whether a peer got it
+        # before it saw this robot leave would depend on timing (its last share was on the grid)
         self._knowledge = ()
         self._refresh_belief(self.record.sim_time)
 
@@ -307,10 +317,13 @@ class Agent:
 
     # -- planning -------------------------------------------------------------------------
 
-    def _replan(self, obs, goal: int) -> None:
+    def _replan(self, obs, goal: int, force: bool) -> None:
+        """Plan to the goal on the current costs. Unless ``force``d (a new goal, stuck, off the
+        path), keep the current path while it is passable and the new one is not ``SWITCH_GAIN``
+        cheaper: a belief that shifts a little at every learned sample or adopted tree would
+        otherwise swap between near-equal routes and leave the robot dithering between them."""
         if goal >= len(self.goals):
             return
-        self.record.replans += 1
         start = tuple(int(v) for v in obs.cell)
         target = tuple(int(v) for v in self.map.cell_of(np.array(self.goals[goal])))
         costs = self._costs.copy()
@@ -324,6 +337,14 @@ class Agent:
                 continue
         else:
             cells = [start, target]
+        if not force and self._path:
+            near = int(np.argmin([max(abs(r - start[0]), abs(c - start[1]))
+                                  for r, c in self._path]))
+            kept = [start] + self._path[near:]
+            if path_cost(attempt, kept) * (1.0 - SWITCH_GAIN) <= path_cost(attempt, cells):
+                return
+        self.record.replans += 1
+        self._path = cells
         centres = np.asarray(self.map.cell_center(np.array([c[0] for c in cells]),
                                                   np.array([c[1] for c in cells])))
         waypoints = np.vstack([[obs.x, obs.y], centres[1:-1], [self.goals[goal]]])
@@ -339,10 +360,13 @@ class Agent:
         self.gossip.publish_clock(t)
         self._wait_until(lambda clocks: all(c >= t for c in clocks), t)
         self._pending += self.gossip.take_trees()
-        # adopt in an order fixed by the offers, not by their arrival: runs repeat exactly
-        due = sorted((o for o in self._pending if o.get("sim_time", 0.0) <= t),
+        # adopt what peers sent one share period ago, in an order fixed by the offers: a bundle
+        # sent at this very instant may still be on its way while the peer's clock is here, and
+        # runs must not depend on which came first
+        ripe = t - self.cfg.share_period + 1e-6
+        due = sorted((o for o in self._pending if o.get("sim_time", 0.0) <= ripe),
                      key=lambda o: (o.get("sim_time", 0.0), str(o.get("sender"))))
-        self._pending = [o for o in self._pending if o.get("sim_time", 0.0) > t]
+        self._pending = [o for o in self._pending if o.get("sim_time", 0.0) > ripe]
         for offer in due:
             self._adopt(offer, t)
         alive_foreign = sum(1 for s in self.forest.stats() if s["origin"] != "self")

@@ -313,3 +313,30 @@ def test_adopted_knowledge_adds_to_what_the_receiver_knows():
     assert adopted >= 1
     assert (b.predict_many(X1) == y1).mean() > 0.8
     assert (b.predict_many(X2) == y2).mean() > 0.8
+
+
+def test_a_class_few_voters_know_counts_in_proportion_under_a_quorum():
+    """One adopted tree is the only one that knows class 2: with ``class_quorum`` its say on
+    class 2 is scaled by the share of the vote it holds, so it no longer outvotes the forest."""
+    rng = np.random.default_rng(0)
+    centres = np.array([[0.2, 0.2], [0.8, 0.2], [0.5, 0.8]])
+
+    def draw(classes, n):
+        y = rng.choice(classes, n)
+        return centres[y] + 0.1 * rng.standard_normal((n, 2)), y
+
+    teacher = EvolutionaryForest(seed=3)
+    for _ in range(10):
+        teacher.learn_many(*draw([0, 2], 16))
+    share = {}
+    for quorum in (0.0, 0.5):
+        learner = EvolutionaryForest(seed=4, class_quorum=quorum)
+        rng = np.random.default_rng(1)
+        for _ in range(10):
+            learner.learn_many(*draw([0, 1], 16))
+        assert learner.adopt(teacher.fittest(1)[0].tree, origin="teacher")
+        X2, _ = draw([2], 200)
+        proba = learner.predict_proba_many(X2)
+        share[quorum] = proba[:, learner.classes_.index(2)].mean()
+    assert share[0.5] < 0.6 * share[0.0]
+    assert share[0.5] > 0.0                   # still heard, in proportion
