@@ -373,6 +373,8 @@ class EvolutionaryForest:
         path = [node] if record else None
         if Xg.shape[1] == 0:
             return node, path
+        if not record:
+            return self._walk_active(Xg, node), None
         for _ in range(int(pk.depth[trees].max())):
             if pk.leaf[node].all():
                 break
@@ -381,6 +383,22 @@ class EvolutionaryForest:
             if record:
                 path.append(node)
         return node, path
+
+    def _walk_active(self, Xg: np.ndarray, start: np.ndarray) -> np.ndarray:
+        """:meth:`_walk` without the path, moving on only the (row, tree) pairs not yet at a leaf:
+        most reach theirs well before the deepest one does."""
+        pk = self._pack
+        node = start.ravel().copy()
+        n_features = Xg.shape[1]
+        base = np.repeat(np.arange(Xg.shape[0]) * n_features, start.shape[1])
+        flat = Xg.ravel()
+        active = np.flatnonzero(~pk.leaf[node])
+        while active.size:
+            at = node[active]
+            nxt = np.where(flat[base[active] + pk.f[at]] <= pk.t[at], pk.l[at], pk.r[at])
+            node[active] = nxt
+            active = active[~pk.leaf[nxt]]
+        return node.reshape(start.shape)
 
     # ------------------------------------------------------------- learning
     def learn_one(self, x: dict, y: Any) -> EvolutionaryForest:
@@ -801,14 +819,22 @@ class EvolutionaryForest:
             node, _ = self._walk_py(Xg, voters.tolist())
         else:
             node, _ = self._walk(Xg, voters)
-        c = self._pack.counts[node]  # (n, V, C)
-        total = c.sum(axis=2, keepdims=True)
-        w = np.maximum(self._fitness[voters], 0.0)[None, :, None] * (total > 0)
-        votes = (c / np.where(total > 0, total, 1.0) * w).sum(axis=1)
-        # a tree votes on a class only if it has seen it: not knowing is not evidence against
-        knows = self._pack.counts[self._pack.off[voters]] > 0  # (V, C), from each root's counts
-        weight = (w[:, :, 0:1] * knows[None]).sum(axis=1)      # (n, C)
-        weight = np.maximum(weight, self.class_quorum * w[:, :, 0].sum(axis=1, keepdims=True))
+        # per voter node: its class shares times the tree's weight, that weight again for each
+        # class the tree knows (a tree votes on a class only if it has seen it: not knowing is
+        # not evidence against), and the weight alone; then one gather of the nodes reached
+        pk = self._pack
+        w = np.maximum(self._fitness[voters], 0.0)
+        seg = np.arange(pk.seg)
+        nodes = (pk.off[voters][:, None] + seg[None, :]).ravel()
+        c = pk.counts[nodes]
+        total = c.sum(axis=1, keepdims=True)
+        wn = np.repeat(w, pk.seg)[:, None] * (total > 0)
+        knows = np.repeat(pk.counts[pk.off[voters]] > 0, pk.seg, axis=0)
+        table = np.zeros((pk.counts.shape[0], 2 * C + 1))
+        table[nodes] = np.hstack([c / np.where(total > 0, total, 1.0) * wn, wn * knows, wn])
+        summed = table[node].sum(axis=1)                  # (n, 2C + 1)
+        votes, weight, everyone = summed[:, :C], summed[:, C : 2 * C], summed[:, 2 * C :]
+        weight = np.maximum(weight, self.class_quorum * everyone)
         votes = np.where(weight > 0, votes / np.where(weight > 0, weight, 1.0), 0.0)
         s = votes.sum(axis=1, keepdims=True)
         return np.where(s > 0, votes / np.where(s > 0, s, 1.0), 1.0 / C)

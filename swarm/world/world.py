@@ -43,8 +43,9 @@ ROBOT_RADIUS = 0.2
 """Radius (m) of the circle around the robot's centre that holds its chassis and wheels."""
 MAX_WHEEL_SPEED = 1.0
 """Largest wheel surface speed (m/s) a command may ask; larger commands are clipped to it."""
-TIMESTEP = 0.002
-"""Physics step (s)."""
+TIMESTEP = 0.003125
+"""Physics step (s): 16 to a control period. Steady speeds, wall contacts and uprightness hold as at
+2 ms (tests/world); at 5 ms the robot tipped against walls, and 4 ms does not divide 50 ms."""
 CONTROL_PERIOD = 0.05
 """Sim time (s) advanced by one ``World.step``."""
 KV = 0.4
