@@ -75,31 +75,38 @@ def plan(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> lis
         free[sr, sc] = True
         c[sr, sc] = c.max()
     floor = float(c[free].min())
-    costs = c.tolist()
-    walls = (~free).tolist()
-    best = {start: 0.0}
-    parent: dict[tuple[int, int], tuple[int, int]] = {}
-    frontier = [(0.0, 0.0, start)]
+    # flat indices into the grid padded with a ring of wall: no bounds checks, and ties in the
+    # heap break in the same (row, col) order as tuples would
+    width = cols + 2
+    costs = np.pad(c, 1).ravel().tolist()
+    walls = np.pad(~free, 1, constant_values=True).ravel().tolist()
+    steps = [(dr * width + dq, dr * width, dq, length) for dr, dq, length in _NEIGHBOURS]
+    source, target = (sr + 1) * width + sc + 1, (gr + 1) * width + gc + 1
+    best = [math.inf] * len(costs)
+    best[source] = 0.0
+    parent = [-1] * len(costs)
+    frontier = [(0.0, 0.0, source)]
+    diagonal = SQRT2 - 1.0
     while frontier:
         _, g, here = heapq.heappop(frontier)
-        if here == goal:
-            return _walk_back(parent, goal)
+        if here == target:
+            path = [here]
+            while parent[path[-1]] >= 0:
+                path.append(parent[path[-1]])
+            return [(i // width - 1, i % width - 1) for i in reversed(path)]
         if g > best[here]:
             continue
-        r, q = here
-        for dr, dq, length in _NEIGHBOURS:
-            nr, nq = r + dr, q + dq
-            if not (0 <= nr < rows and 0 <= nq < cols) or walls[nr][nq]:
+        here_cost = costs[here]
+        for offset, down, across, length in steps:
+            there = here + offset
+            if walls[there] or (down and across and (walls[here + across] or walls[here + down])):
                 continue
-            if dr and dq and (walls[r][nq] or walls[nr][q]):
-                continue
-            ng = g + length * 0.5 * (costs[r][q] + costs[nr][nq])
-            there = (nr, nq)
-            if ng < best.get(there, math.inf):
+            ng = g + length * 0.5 * (here_cost + costs[there])
+            if ng < best[there]:
                 best[there] = ng
                 parent[there] = here
-                dx, dy = abs(nr - gr), abs(nq - gc)
-                h = floor * (max(dx, dy) + (SQRT2 - 1.0) * min(dx, dy))
+                dx, dy = abs(there // width - 1 - gr), abs(there % width - 1 - gc)
+                h = floor * (max(dx, dy) + diagonal * min(dx, dy))
                 heapq.heappush(frontier, (ng + h, ng, there))
     raise NoPath(f"no path from {start} to {goal} through cells believed passable")
 
@@ -111,10 +118,3 @@ def path_cost(cost: np.ndarray, path: list[tuple[int, int]]) -> float:
         length = SQRT2 if (r != nr and q != nq) else 1.0
         total += length * 0.5 * (cost[r, q] + cost[nr, nq])
     return total
-
-
-def _walk_back(parent: dict, goal: tuple[int, int]) -> list[tuple[int, int]]:
-    path = [goal]
-    while path[-1] in parent:
-        path.append(parent[path[-1]])
-    return path[::-1]
