@@ -49,6 +49,7 @@ STARTUP_WAIT = 60.0         # wall seconds to wait for the expected peers to app
 #: leaves; a class known to few voters (a peer's adopted trees) counts in proportion to them
 ROBOT_FOREST = {"k": 15, "mutation_period": 1, "min_samples_leaf": 1, "feature_fraction": 1.0,
                 "class_quorum": 0.5}
+RETICK_WALL = 0.05          # wall seconds between repeats of its clock while it waits for peers
 PEER_WAIT = 120.0           # wall seconds a live but silent peer may hold this one back
 
 
@@ -419,8 +420,12 @@ class Agent:
         self._wait_until(lambda clocks: all(c >= ahead for c in clocks), t)
 
     def _wait_until(self, ready: Callable[[list[float]], bool], t: float) -> None:
-        """Block until ``ready(clocks of the live peers)``; a peer that leaves stops counting."""
+        """Block until ``ready(clocks of the live peers)``; a peer that leaves stops counting.
+
+        While waiting it repeats its own clock (``t``): a peer that joined or came back since the
+        last tick would otherwise never hear it, and each would wait for the other."""
         deadline = None
+        next_tick = wallclock.monotonic() + RETICK_WALL
         while True:
             clocks = self.gossip.peer_clocks()
             live = [clocks.get(p, 0.0) for p in self.gossip.peers()]
@@ -433,6 +438,9 @@ class Agent:
             if now > deadline:
                 self.record.peer_waits += 1
                 return
+            if now >= next_tick:
+                self.gossip.publish_clock(t)
+                next_tick = now + RETICK_WALL
             wallclock.sleep(0.0005)
 
     # -- persistence, telemetry -----------------------------------------------------------
