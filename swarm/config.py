@@ -93,6 +93,13 @@ def _coerce(section: str, name: str, spec: dataclasses.Field, value: Any) -> Any
     raise ConfigError(f"{section}.{name}: expected {kind}, got {value!r}")
 
 
+#: the forest a robot learns with where ``[forest]`` says nothing: a robot labels a cell or two a
+#: second, so every tree gets most samples and grows at each one, on all features, down to
+#: one-sample leaves; a class known to few voters (a peer's adopted trees) counts in proportion
+ROBOT_FOREST = {"k": 15, "mutation_period": 1, "min_samples_leaf": 1, "feature_fraction": 1.0,
+                "class_quorum": 0.5}
+
+
 @dataclass(frozen=True)
 class AgentConfig(_Section):
     """One robot's run: which map and robot, how it learns and shares, and its limits."""
@@ -118,6 +125,10 @@ class AgentConfig(_Section):
     checkpoint_period: float = 5.0     # sim seconds between forest checkpoints
     telemetry_period: float = 0.5      # sim seconds between rerun logs
     forest: dict[str, Any] = field(default_factory=dict)   # EvolutionaryForest hyperparameters
+
+    def forest_params(self) -> dict[str, Any]:
+        """The robot's EvolutionaryForest keywords: ``ROBOT_FOREST`` overridden by ``forest``."""
+        return {**ROBOT_FOREST, **self.forest}
 
     def check(self) -> None:
         super().check()
@@ -180,6 +191,9 @@ def to_toml(sections: dict[str, Any]) -> str:
         for key, table in nested.items():
             lines.append(f"[{key}]")
             lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+            if key == "forest":
+                lines += [f"# {k} = {_toml_value(v)}  (robot default)"
+                          for k, v in ROBOT_FOREST.items() if k not in table]
             lines.append("")
     return "\n".join(lines)
 

@@ -44,11 +44,6 @@ SURPRISE_PERIOD = 0.5       # sim seconds between belief refreshes forced by sur
 CLOCK_PERIOD = 0.1          # sim seconds between clock ticks sent to peers
 PROGRESS_PERIOD = 10.0      # sim seconds between progress lines
 STARTUP_WAIT = 60.0         # wall seconds to wait for the expected peers to appear
-#: the forest a robot learns with (``[forest]`` overrides): a robot labels a cell or two a second,
-#: so every tree gets most samples and grows at each one, on all features, down to one-sample
-#: leaves; a class known to few voters (a peer's adopted trees) counts in proportion to them
-ROBOT_FOREST = {"k": 15, "mutation_period": 1, "min_samples_leaf": 1, "feature_fraction": 1.0,
-                "class_quorum": 0.5}
 RETICK_WALL = 0.05          # wall seconds between repeats of its clock while it waits for peers
 PEER_WAIT = 120.0           # wall seconds a live but silent peer may hold this one back
 
@@ -111,7 +106,7 @@ class Agent:
         self.id = gossip.agent_id if gossip is not None else f"robot{cfg.robot}"
         self.learns = cfg.mode in ("solo", "exchange")
         self.forest = EvolutionaryForest(seed=robot_seeds(cfg.seed, cfg.robot)[1],
-                                         **{**ROBOT_FOREST, **cfg.forest})
+                                         **cfg.forest_params())
         if resume:
             self._resume()
         self.goals = [tuple(g) for g in self.map.goals[cfg.robot]]
