@@ -56,6 +56,7 @@ __all__ = ["EvolutionaryForest", "Member"]
 _CHUNK = 64  # rows of a batch learned together (OOB scores use the trees as of its start)
 _PY_WALK = 64  # (rows x trees) at most for which a Python walk beats the vectorized one
 _FEW_PAIRS = 16  # (row, tree) pairs at most that are stored by a Python loop
+_MASK_ROWS = 512  # rows from which a walk node by node with row masks beats the level walk
 
 
 @dataclass
@@ -374,6 +375,8 @@ class EvolutionaryForest:
         if Xg.shape[1] == 0:
             return node, path
         if not record:
+            if Xg.shape[0] >= _MASK_ROWS:
+                return self._walk_masks(Xg, trees), None
             return self._walk_active(Xg, node), None
         for _ in range(int(pk.depth[trees].max())):
             if pk.leaf[node].all():
@@ -399,6 +402,31 @@ class EvolutionaryForest:
             node[active] = nxt
             active = active[~pk.leaf[nxt]]
         return node.reshape(start.shape)
+
+    def _walk_masks(self, Xg: np.ndarray, trees: np.ndarray) -> np.ndarray:
+        """:meth:`_walk` without the path for many rows: each tree node by node, a boolean mask
+        of the rows at each node (a few cheap calls per node instead of gathers per row)."""
+        pk = self._pack
+        pf, pt, pl, pr = pk.pf, pk.pt, pk.pl, pk.pr
+        cols = np.ascontiguousarray(Xg.T)
+        node = np.empty((trees.size, Xg.shape[0]), dtype=np.int64)
+        for q, i in enumerate(trees.tolist()):
+            reached = node[q]
+            reached[:] = pk.off[i]
+            stack = [(int(pk.off[i]), None)]  # (node, mask of its rows; None: all rows)
+            while stack:
+                at, rows = stack.pop()
+                f = pf[at]
+                if f < 0:
+                    if rows is not None:
+                        reached[rows] = at
+                    continue
+                go_left = cols[f] <= pt[at]
+                if rows is None:
+                    stack += [(pl[at], go_left), (pr[at], ~go_left)]
+                else:
+                    stack += [(pl[at], rows & go_left), (pr[at], rows & ~go_left)]
+        return node.T
 
     # ------------------------------------------------------------- learning
     def learn_one(self, x: dict, y: Any) -> EvolutionaryForest:
@@ -832,7 +860,9 @@ class EvolutionaryForest:
         knows = np.repeat(pk.counts[pk.off[voters]] > 0, pk.seg, axis=0)
         table = np.zeros((pk.counts.shape[0], 2 * C + 1))
         table[nodes] = np.hstack([c / np.where(total > 0, total, 1.0) * wn, wn * knows, wn])
-        summed = table[node].sum(axis=1)                  # (n, 2C + 1)
+        summed = np.take(table, node[:, 0], axis=0)  # (n, 2C + 1), voter by voter in order
+        for v in range(1, voters.size):
+            summed += np.take(table, node[:, v], axis=0)
         votes, weight, everyone = summed[:, :C], summed[:, C : 2 * C], summed[:, 2 * C :]
         weight = np.maximum(weight, self.class_quorum * everyone)
         votes = np.where(weight > 0, votes / np.where(weight > 0, weight, 1.0), 0.0)
