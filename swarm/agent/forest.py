@@ -687,41 +687,54 @@ class EvolutionaryForest:
         and its classes are the forest's (zero columns do not change a gain).
         """
         S = 1 << 24  # group id = tree * S + leaf
-        parts = []
+        fill = self._res_n.tolist()
+        cand = []  # trees that will grow and have changed leaves
         for i in due:
             tree = self._trees[i]
-            n = int(self._res_n[i])
             budget = self._budget(float(self._fitness[i]))
-            if not (tree.n_nodes + 4 <= budget and n >= max(2, 2 * self.min_samples_leaf)):
+            if not (tree.n_nodes + 4 <= budget and fill[i] >= max(2, 2 * self.min_samples_leaf)):
                 continue
             if not tree.features or not tree.classes:
                 continue
             self._sync(i)
-            dirty = self._dirty[i]
-            if not dirty or (self._lcls[i, self._res_y[i, :n]] < 0).any():
-                continue
-            d = self._live_dirty(i)
-            leaf_of = self._res_leaf[i, :n]
-            wanted = np.zeros(tree._n, dtype=bool)
-            wanted[d] = True
-            rows = np.flatnonzero(wanted[leaf_of])
-            if rows.size:
-                rows = rows[np.argsort(leaf_of[rows], kind="stable")]
-                parts.append((i, rows, leaf_of[rows]))
-        if not parts:
+            if self._dirty[i]:
+                cand.append(i)
+        if not cand:
             return
-        width = max(self._tcols[i].size for i, _, _ in parts)
-        m = sum(rows.size for _, rows, _ in parts)
-        V = np.full((m, width), np.nan)
-        y = np.empty(m, dtype=np.int64)
-        group = np.empty(m, dtype=np.int64)
-        at = 0
-        for i, rows, leaves in parts:
-            cols = self._tcols[i]
-            V[at : at + rows.size, : cols.size] = self._res_X[i, rows][:, cols]
-            y[at : at + rows.size] = self._res_y[i, rows]
-            group[at : at + rows.size] = i * S + leaves
-            at += rows.size
+        trees = np.array(cand, dtype=np.int64)
+        live = np.arange(self.reservoir_size) < self._res_n[trees][:, None]
+        # a sample of a class the tree lacks: that tree searches without the cache
+        lacks = ((self._lcls[trees[:, None], self._res_y[trees]] < 0) & live).any(axis=1)
+        todo = []  # (row of trees, its changed leaves that may split)
+        for r, (i, skip) in enumerate(zip(cand, lacks.tolist(), strict=True)):
+            leaves = [] if skip else self._live_dirty(i)
+            if leaves:
+                todo.append((r, leaves))
+        if not todo:
+            return
+        # the reservoir samples of those leaves, ordered by (tree, leaf, slot)
+        keep = [r for r, _ in todo]
+        trees, live = trees[keep], live[keep]
+        width = max(self._trees[i]._n for i in trees.tolist())
+        wanted = np.zeros((len(todo), width), dtype=bool)
+        wanted.ravel()[[q * width + leaf for q, (_, ls) in enumerate(todo) for leaf in ls]] = True
+        leaf_of = np.where(live, self._res_leaf[trees], 0)  # slots past the fill may be stale
+        live &= np.take_along_axis(wanted, leaf_of, axis=1)
+        q, slot = np.nonzero(live)
+        key = q * width + leaf_of[q, slot]
+        order = np.argsort(key, kind="stable")
+        q, slot = q[order], slot[order]
+        at = trees[q]
+        group = at * S + leaf_of[q, slot]
+        y = self._res_y[at, slot]
+        # each tree's columns, padded with NaN (never split) to the widest
+        ncols = [self._tcols[i].size for i in trees.tolist()]
+        colmap = np.zeros((len(todo), max(ncols)), dtype=np.int64)
+        for r, i in enumerate(trees.tolist()):
+            colmap[r, : ncols[r]] = self._tcols[i]
+        V = np.take_along_axis(self._res_X[at, slot], colmap[q], axis=1)
+        if min(ncols) < colmap.shape[1]:
+            V[np.arange(colmap.shape[1]) >= np.array(ncols)[q][:, None]] = np.nan
         found = split_search(V, y, group, len(self._classes), self.min_samples_leaf)
         if found is None:
             return
@@ -733,16 +746,15 @@ class EvolutionaryForest:
             tcls = self._tcls[i]
             self._best[i][leaf] = (gn, jj, t, lc[q][tcls], rc[q][tcls])
 
-    def _live_dirty(self, i: int) -> np.ndarray:
+    def _live_dirty(self, i: int) -> list[int]:
         """Tree i's changed leaves that may split (live, above max_depth); clears the marks."""
         tree, best, dirty = self._trees[i], self._best[i], self._dirty[i]
-        d = np.fromiter(dirty, dtype=np.int64, count=len(dirty))
-        d = d[(d >= 0) & (d < tree._n)]
-        d = d[(tree._feature[d] == -1) & (tree._depth[d] < self.max_depth)]
+        feature, depth, n = tree._feature, tree._depth, tree._n
+        live = [d for d in dirty if 0 <= d < n and feature[d] == -1 and depth[d] < self.max_depth]
         for leaf in dirty:
             best.pop(leaf, None)
         dirty.clear()
-        return d
+        return live
 
     def _grow(self, i: int) -> bool:
         """``Tree.grow`` on the reservoir, re-searching only the leaves whose samples changed."""
@@ -764,7 +776,7 @@ class EvolutionaryForest:
         best, dirty = self._best[i], self._dirty[i]
         if dirty:
             d = self._live_dirty(i)
-            if d.size:
+            if d:
                 best.update(tree._best_splits(X, y, leaf_of, d, self.min_samples_leaf, 1.0))
         if not best:
             return False

@@ -275,7 +275,7 @@ def test_split_cache_matches_a_full_search():
             leaf_of = f._res_leaf[i, :n]
             np.testing.assert_array_equal(leaf_of, tree.apply(X_local))
             changed = f._live_dirty(i)
-            if changed.size:
+            if changed:
                 found = tree._best_splits(X_local, y_local, leaf_of, changed, f.min_samples_leaf, 1)
                 f._best[i].update(found)
             leaves = tree.leaves()
