@@ -600,10 +600,13 @@ class EvolutionaryForest:
         y = yi.tolist()
         C = pk.counts.shape[1]
         offs = pk.off.tolist()
+        lcls = self._lcls.tolist()
         keys: list[int] = []
         for i, r, path in paths:
             c = y[r]
-            self._trees[i]._counts[path, self._lcls[i, c]] += 1.0  # a path has no repeats
+            counts, col = self._trees[i]._counts, lcls[i][c]
+            for nd in path:  # a few nodes: cheaper one by one than by a fancy index
+                counts[nd, col] += 1.0
             base = offs[i] * C + c
             keys += [base + nd * C for nd in path]
         np.add.at(pk.counts.reshape(-1), keys, 1.0)
@@ -763,10 +766,11 @@ class EvolutionaryForest:
         if n < 2 or not tree.features or not tree.classes:
             return False
         self._sync(i)
-        X = self._res_X[i, :n][:, self._tcols[i]]
+        cols = self._tcols[i]
         y = self._lcls[i, self._res_y[i, :n]]
         if (y < 0).any():  # a sample of a class the tree lacks: search without the cache
             keep = y >= 0
+            X = self._res_X[i, :n][:, cols]
             grown = tree._grow(
                 X[keep], y[keep], max_depth=self.max_depth, min_samples_leaf=self.min_samples_leaf
             )
@@ -777,6 +781,7 @@ class EvolutionaryForest:
         if dirty:
             d = self._live_dirty(i)
             if d:
+                X = self._res_X[i, :n][:, cols]
                 best.update(tree._best_splits(X, y, leaf_of, d, self.min_samples_leaf, 1.0))
         if not best:
             return False
@@ -792,7 +797,7 @@ class EvolutionaryForest:
             return True
         rows = np.flatnonzero(leaf_of == leaf)
         left, right = int(tree._left[leaf]), int(tree._right[leaf])
-        leaf_of[rows] = np.where(X[rows, j] <= thr, left, right)
+        leaf_of[rows] = np.where(self._res_X[i, rows, cols[j]] <= thr, left, right)
         dirty.update((left, right))
         return True
 

@@ -53,6 +53,15 @@ def _xlogx(x: np.ndarray) -> np.ndarray:
     return x * np.log2(np.maximum(x, 1.0))
 
 
+def _class_sum(table: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """``table[counts].sum(axis=-1)`` for a few classes: the same additions in the same order,
+    without numpy's slow reduction over a short last axis."""
+    total = table[counts[..., 0]]
+    for c in range(1, counts.shape[-1]):
+        total = total + table[counts[..., c]]
+    return total
+
+
 def split_search(
     V: np.ndarray, y: np.ndarray, group: np.ndarray, n_cls: int, min_samples_leaf: int
 ):
@@ -67,15 +76,17 @@ def split_search(
     m = V.shape[0]
     if m < 2 or V.shape[1] == 0:
         return None
-    # every column sorted by (group, value), NaN last within its group (lexsort is stable)
-    order = np.lexsort((V, np.broadcast_to(group[:, None], V.shape)), axis=0)
-    vs = np.take_along_axis(V, order, axis=0)
-    cum = np.cumsum(y[order][..., None] == np.arange(n_cls), axis=0)  # (m, f, C)
     first = np.ones(m, dtype=bool)
     first[1:] = group[1:] != group[:-1]
     starts = np.flatnonzero(first)
     gpos = np.cumsum(first) - 1
     ends = np.append(starts[1:], m)
+    # every column sorted by (group, value), NaN last within its group (lexsort is stable; on
+    # the groups' ranks in the smallest integer type it is faster than on the group ids)
+    rank = gpos.astype(np.min_scalar_type(starts.size))
+    order = np.lexsort((V, np.broadcast_to(rank[:, None], V.shape)), axis=0)
+    vs = np.take_along_axis(V, order, axis=0)
+    cum = np.cumsum(y[order][..., None] == np.arange(n_cls), axis=0)  # (m, f, C)
     base = np.zeros((starts.size,) + cum.shape[1:], dtype=cum.dtype)
     base[1:] = cum[starts[1:] - 1]
     total = cum[ends - 1] - base  # (groups, f, C): the same in every column
@@ -85,8 +96,8 @@ def split_search(
     nr = (ends - starts)[gpos] - nl
     # n H(S) = xlogx(n) - sum xlogx(counts), from a table of xlogx of integers
     table = _xlogx(np.arange(m + 1, dtype=np.float64))
-    parent = table[ends - starts] - table[total[:, 0]].sum(axis=1)
-    w = table[left].sum(axis=2) + table[right].sum(axis=2)  # (m, f)
+    parent = table[ends - starts] - _class_sum(table, total[:, 0])
+    w = _class_sum(table, left) + _class_sum(table, right)  # (m, f)
     w += (parent[gpos] - table[nl] - table[nr])[:, None]
     msl = max(min_samples_leaf, 1)
     ok = (nl >= msl) & (nr >= msl)
