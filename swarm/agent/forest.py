@@ -411,21 +411,27 @@ class EvolutionaryForest:
         cols = np.ascontiguousarray(Xg.T)
         node = np.empty((trees.size, Xg.shape[0]), dtype=np.int64)
         for q, i in enumerate(trees.tolist()):
-            reached = node[q]
-            reached[:] = pk.off[i]
-            stack = [(int(pk.off[i]), None)]  # (node, mask of its rows; None: all rows)
+            o = int(pk.off[i])
+            leaves, masks = [], []
+            stack = [(o, None)]  # (node, mask of its rows; None: all rows)
             while stack:
                 at, rows = stack.pop()
                 f = pf[at]
                 if f < 0:
-                    if rows is not None:
-                        reached[rows] = at
+                    leaves.append(at - o)
+                    masks.append(rows)
                     continue
-                go_left = cols[f] <= pt[at]
+                left = cols[f] <= pt[at]
                 if rows is None:
-                    stack += [(pl[at], go_left), (pr[at], ~go_left)]
+                    stack += [(pl[at], left), (pr[at], ~left)]
                 else:
-                    stack += [(pl[at], rows & go_left), (pr[at], rows & ~go_left)]
+                    left &= rows
+                    stack += [(pl[at], left), (pr[at], rows ^ left)]
+            if len(leaves) == 1:
+                node[q] = o
+            else:  # each row is in one leaf's mask: the leaf ids times the masks (exact integers)
+                local = np.array(leaves, np.float32) @ np.array(masks, np.float32)
+                node[q] = o + local.astype(np.int64)
         return node.T
 
     # ------------------------------------------------------------- learning
