@@ -888,9 +888,9 @@ class EvolutionaryForest:
             summed += np.take(table, node[:, v], axis=0)
         votes, weight, everyone = summed[:, :C], summed[:, C : 2 * C], summed[:, 2 * C :]
         weight = np.maximum(weight, self.class_quorum * everyone)
-        votes = np.where(weight > 0, votes / np.where(weight > 0, weight, 1.0), 0.0)
+        votes = np.divide(votes, weight, out=np.zeros(weight.shape), where=weight > 0)
         s = votes.sum(axis=1, keepdims=True)
-        return np.where(s > 0, votes / np.where(s > 0, s, 1.0), 1.0 / C)
+        return np.divide(votes, s, out=np.full(votes.shape, 1.0 / C), where=s > 0)
 
     def predict_proba_one(self, x: dict) -> dict[Any, float]:
         """``{label: probability}`` over ``classes_`` (``{}`` before any learning)."""
@@ -974,14 +974,15 @@ class EvolutionaryForest:
 
     def stats(self) -> list[dict[str, Any]]:
         """Fitness, size, age and origin of every tree."""
+        fitness, age, samples = self._fitness.tolist(), self._age.tolist(), self._res_n.tolist()
         return [
             {
-                "fitness": float(self._fitness[i]),
+                "fitness": fitness[i],
                 "nodes": t.n_nodes,
                 "depth": t.depth,
-                "age": int(self._age[i]),
+                "age": age[i],
                 "origin": self._origin[i],
-                "samples": int(self._res_n[i]),
+                "samples": samples[i],
                 "features": list(t.features),
             }
             for i, t in enumerate(self._trees)

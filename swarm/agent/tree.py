@@ -253,8 +253,9 @@ class Tree:
     @property
     def depth(self) -> int:
         """Length of the longest root-to-leaf path (0 for a single leaf)."""
-        live = self._live_mask()
-        return int(self._depth[: self._n][live].max())
+        if self._n == self._n_live:  # no slots orphaned by prune
+            return int(self._depth[: self._n].max())
+        return int(self._depth[: self._n][self._live_mask()].max())
 
     @property
     def n_samples(self) -> float:
