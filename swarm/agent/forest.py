@@ -697,7 +697,7 @@ class EvolutionaryForest:
         """
         S = 1 << 24  # group id = tree * S + leaf
         fill = self._res_n.tolist()
-        cand = []  # trees that will grow and have changed leaves
+        todo = []  # (tree, its changed leaves that may split)
         for i in due:
             tree = self._trees[i]
             budget = self._budget(float(self._fitness[i]))
@@ -706,27 +706,19 @@ class EvolutionaryForest:
             if not tree.features or not tree.classes:
                 continue
             self._sync(i)
-            if self._dirty[i]:
-                cand.append(i)
-        if not cand:
-            return
-        trees = np.array(cand, dtype=np.int64)
-        live = np.arange(self.reservoir_size) < self._res_n[trees][:, None]
-        # a sample of a class the tree lacks: that tree searches without the cache
-        lacks = ((self._lcls[trees[:, None], self._res_y[trees]] < 0) & live).any(axis=1)
-        todo = []  # (row of trees, its changed leaves that may split)
-        for r, (i, skip) in enumerate(zip(cand, lacks.tolist(), strict=True)):
-            leaves = [] if skip else self._live_dirty(i)
+            if not self._dirty[i] or self._lacks_classes(i, fill[i]):
+                continue
+            leaves = self._live_dirty(i)
             if leaves:
-                todo.append((r, leaves))
+                todo.append((i, leaves))
         if not todo:
             return
         # the reservoir samples of those leaves, ordered by (tree, leaf, slot)
-        keep = [r for r, _ in todo]
-        trees, live = trees[keep], live[keep]
-        width = max(self._trees[i]._n for i in trees.tolist())
+        trees = np.array([i for i, _ in todo], dtype=np.int64)
+        width = max(self._trees[i]._n for i, _ in todo)
         wanted = np.zeros((len(todo), width), dtype=bool)
         wanted.ravel()[[q * width + leaf for q, (_, ls) in enumerate(todo) for leaf in ls]] = True
+        live = np.arange(self.reservoir_size) < self._res_n[trees][:, None]
         leaf_of = np.where(live, self._res_leaf[trees], 0)  # slots past the fill may be stale
         live &= np.take_along_axis(wanted, leaf_of, axis=1)
         q, slot = np.nonzero(live)
@@ -737,11 +729,11 @@ class EvolutionaryForest:
         group = at * S + leaf_of[q, slot]
         y = self._res_y[at, slot]
         # each tree's columns, padded with NaN (never split) to the widest
-        ncols = [self._tcols[i].size for i in trees.tolist()]
+        ncols = [self._tcols[i].size for i, _ in todo]
         colmap = np.zeros((len(todo), max(ncols)), dtype=np.int64)
-        for r, i in enumerate(trees.tolist()):
+        for r, (i, _) in enumerate(todo):
             colmap[r, : ncols[r]] = self._tcols[i]
-        V = np.take_along_axis(self._res_X[at, slot], colmap[q], axis=1)
+        V = self._res_X[at[:, None], slot[:, None], colmap[q]]
         if min(ncols) < colmap.shape[1]:
             V[np.arange(colmap.shape[1]) >= np.array(ncols)[q][:, None]] = np.nan
         found = split_search(V, y, group, len(self._classes), self.min_samples_leaf)
@@ -754,6 +746,12 @@ class EvolutionaryForest:
             i, leaf = divmod(gg, S)
             tcls = self._tcls[i]
             self._best[i][leaf] = (gn, jj, t, lc[q][tcls], rc[q][tcls])
+
+    def _lacks_classes(self, i: int, n: int) -> bool:
+        """Whether one of tree i's first ``n`` reservoir samples is of a class the tree lacks."""
+        if self._tcls[i].size == len(self._classes):  # it knows them all
+            return False
+        return bool((self._lcls[i, self._res_y[i, :n]] < 0).any())
 
     def _live_dirty(self, i: int) -> list[int]:
         """Tree i's changed leaves that may split (live, above max_depth); clears the marks."""
@@ -773,8 +771,8 @@ class EvolutionaryForest:
             return False
         self._sync(i)
         cols = self._tcols[i]
-        y = self._lcls[i, self._res_y[i, :n]]
-        if (y < 0).any():  # a sample of a class the tree lacks: search without the cache
+        if self._lacks_classes(i, n):  # search without the cache
+            y = self._lcls[i, self._res_y[i, :n]]
             keep = y >= 0
             X = self._res_X[i, :n][:, cols]
             grown = tree._grow(
@@ -788,6 +786,7 @@ class EvolutionaryForest:
             d = self._live_dirty(i)
             if d:
                 X = self._res_X[i, :n][:, cols]
+                y = self._lcls[i, self._res_y[i, :n]]
                 best.update(tree._best_splits(X, y, leaf_of, d, self.min_samples_leaf, 1.0))
         if not best:
             return False
