@@ -36,7 +36,8 @@ and each leaf's best split; a grow re-searches only the leaves whose samples cha
 sample arrived or was evicted, the leaf is new, the tree gained a feature or class) and finds the
 split a full search would. The trees due to grow at one step are searched in one vectorized pass.
 A few rows (``learn_one``, the agent's small batches, ``predict_one``) walk the trees in Python
-over list mirrors of the packed arrays, which costs less than numpy's per-call overhead.
+over list mirrors of the packed arrays, which costs less than numpy's per-call overhead; many rows
+(the agent's belief over every cell) walk each tree node by node with boolean masks of the rows.
 """
 
 from __future__ import annotations
@@ -429,7 +430,7 @@ class EvolutionaryForest:
                     stack += [(pl[at], left), (pr[at], rows ^ left)]
             if len(leaves) == 1:
                 node[q] = o
-            else:  # each row is in one leaf's mask: the leaf ids times the masks (exact integers)
+            else:  # each row is in one leaf's mask: leaf ids (< 2**24, exact) times the masks
                 local = np.array(leaves, np.float32) @ np.array(masks, np.float32)
                 node[q] = o + local.astype(np.int64)
         return node.T
@@ -882,7 +883,8 @@ class EvolutionaryForest:
         knows = np.repeat(pk.counts[pk.off[voters]] > 0, pk.seg, axis=0)
         table = np.zeros((pk.counts.shape[0], 2 * C + 1))
         table[nodes] = np.hstack([c / np.where(total > 0, total, 1.0) * wn, wn * knows, wn])
-        summed = np.take(table, node[:, 0], axis=0)  # (n, 2C + 1), voter by voter in order
+        # (n, 2C + 1): voter by voter, the additions (and their order) of table[node].sum(axis=1)
+        summed = np.take(table, node[:, 0], axis=0)
         for v in range(1, voters.size):
             summed += np.take(table, node[:, v], axis=0)
         votes, weight, everyone = summed[:, :C], summed[:, C : 2 * C], summed[:, 2 * C :]

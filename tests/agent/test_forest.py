@@ -255,6 +255,18 @@ def test_hyperparameters_are_the_constructor():
         EvolutionaryForest(n_trees=4, k=4)
 
 
+def test_many_rows_predict_as_a_few_rows_at_a_time():
+    """The mask walk of many rows (the belief's every cell) finds the leaves the level walk of a
+    few rows finds: the same probabilities bit for bit, rows with a missing feature included."""
+    X, y = stream(3, 1500)
+    f = EvolutionaryForest(seed=3, class_quorum=0.5)
+    f.learn_many(np.column_stack([X, X[:, 0] + 0.3 * X[:, 1]]), y)  # column "3" decides y
+    X = stream(4, 3000)[0]  # without column "3": NaN, which goes right
+    many = f.predict_proba_many(X)
+    few = np.vstack([f.predict_proba_many(X[k : k + 100]) for k in range(0, 3000, 100)])
+    assert many.tobytes() == few.tobytes()
+
+
 def test_split_cache_matches_a_full_search():
     """Each tree's cached leaf splits, brought up to date, are those of a fresh search."""
     f = EvolutionaryForest(seed=6, n_trees=8, k=3, reservoir_size=64, max_nodes=31)
