@@ -58,6 +58,7 @@ _CHUNK = 64  # rows of a batch learned together (OOB scores use the trees as of 
 _PY_WALK = 64  # (rows x trees) at most for which a Python walk beats the vectorized one
 _FEW_PAIRS = 16  # (row, tree) pairs at most that are stored by a Python loop
 _MASK_ROWS = 512  # rows from which a walk node by node with row masks beats the level walk
+_MASK_CHUNK = 1 << 15  # rows walked together by masks (bounds their memory)
 
 
 @dataclass
@@ -377,7 +378,9 @@ class EvolutionaryForest:
             return node, path
         if not record:
             if Xg.shape[0] >= _MASK_ROWS:
-                return self._walk_masks(Xg, trees), None
+                blocks = range(0, Xg.shape[0], _MASK_CHUNK)
+                walks = [self._walk_masks(Xg[b : b + _MASK_CHUNK], trees) for b in blocks]
+                return np.vstack(walks), None
             return self._walk_active(Xg, node), None
         for _ in range(int(pk.depth[trees].max())):
             if pk.leaf[node].all():
