@@ -57,7 +57,7 @@ __all__ = ["EvolutionaryForest", "Member"]
 _CHUNK = 64  # rows of a batch learned together (OOB scores use the trees as of its start)
 _PY_WALK = 64  # (rows x trees) at most for which a Python walk beats the vectorized one
 _FEW_PAIRS = 16  # (row, tree) pairs at most that are stored by a Python loop
-_MASK_ROWS = 512  # rows from which a walk node by node with row masks beats the level walk
+_MASK_ROWS = 1024  # rows from which a walk node by node with row masks beats the level walk
 _MASK_CHUNK = 1 << 15  # rows walked together by masks (bounds their memory)
 
 
