@@ -4,7 +4,9 @@ over our mesh beside a raw zenoh put of the same bytes, and how many bundles a p
     .venv/bin/python benchmarks/exchange_latency.py [--count 300] [--seconds 3]
 
 Trees are ``swarm.agent.tree.Tree.fit`` on random data (50-200 nodes) when that module exists,
-else valid random trees. Both processes run on this machine, so one-way latency is measured with
+else valid random trees. Every figure is printed twice: for trees of 8 features sent without
+samples, and for trees of 5 features (the agent's) each sent with 256 of its training samples
+("+ samples"). Both processes run on this machine, so one-way latency is measured with
 the system-wide monotonic clock: the sender stamps its send time (ours: the bundle's sim_time;
 raw: an 8-byte attachment), the receiver subtracts it from its arrival time. "Ours" runs from
 before ``publish_trees`` (encode included) to ``take_trees`` returning the decoded offers in the
@@ -38,33 +40,48 @@ from swarm.exchange import codec  # noqa: E402
 from swarm.exchange.config import MeshConfig, local_endpoints  # noqa: E402
 from swarm.exchange.inbox import Inbox  # noqa: E402
 from swarm.exchange.mesh import Mesh  # noqa: E402
-from swarm.exchange.testing import random_tree  # noqa: E402
+from swarm.exchange.testing import random_samples, random_tree  # noqa: E402
 
 SWARM = "bench"
 SIZES = (1, 5, 20)
+SAMPLES, SAMPLE_FEATURES = 256, 5  # per tree of a "+ samples" bundle
+SAMPLED = 100  # a bundle's code: its tree count, plus SAMPLED when its trees carry samples
+CODES = (*SIZES, *(SAMPLED + n for n in SIZES))
 FLOOD_SEQ0 = 1 << 33  # seqs >= 2**32 are packed as uint64: patchable in place
 
 
-def make_trees(n: int, rng: np.random.Generator) -> tuple[list[dict], str]:
+def make_trees(n: int, rng: np.random.Generator, n_features: int = 8) -> tuple[list[dict], str]:
     try:
         from swarm.agent.tree import Tree
     except ImportError:
-        return [random_tree(rng, int(rng.integers(25, 100)) * 2 + 1) for _ in range(n)], "random"
+        trees = [random_tree(rng, int(rng.integers(25, 100)) * 2 + 1, n_features) for _ in range(n)]
+        return trees, "random"
     trees = []
     while len(trees) < n:
-        X = rng.normal(size=(600, 8))
+        X = rng.normal(size=(600, n_features))
         y = (X[:, 0] + 0.5 * X[:, 1] * X[:, 2] + rng.normal(scale=0.7, size=600) > 0).astype(int)
         y += (X[:, 3] > 1.0).astype(int)
         tree = Tree.fit(X, y, max_nodes=int(rng.integers(50, 201)),
-                        features=[f"f{j}" for j in range(8)])  # fmt: skip
+                        features=[f"f{j}" for j in range(n_features)])  # fmt: skip
         d = tree.to_dict()
         if 50 <= len(d["feature"]) <= 201:
             trees.append(d)
     return trees, "Tree.fit"
 
 
-def offers_of(trees: list[dict]) -> list[dict]:
-    return [{"tree": t, "fitness": 0.7, "origin": "tx", "age": 3} for t in trees]
+def offers_of(trees: list[dict], rng: np.random.Generator | None = None) -> list[dict]:
+    """Offers of ``trees``, each with SAMPLES random samples when ``rng`` is given."""
+    return [{"tree": t, "fitness": 0.7, "origin": "tx", "age": 3,
+             "samples": None if rng is None else random_samples(rng, t, SAMPLES)}
+            for t in trees]  # fmt: skip
+
+
+def code_of(offers: list[dict]) -> int:
+    return len(offers) + SAMPLED * (offers[0]["samples"] is not None)
+
+
+def label(code: int) -> str:
+    return f"{code % SAMPLED:2d} trees{' + samples' if code > SAMPLED else ''}"
 
 
 def timeit(fn, repeat: int) -> float:
@@ -77,11 +94,11 @@ def timeit(fn, repeat: int) -> float:
     return float(np.median(times))
 
 
-def codec_figures(trees: list[dict]) -> dict:
-    one, twenty = offers_of(trees[:1]), offers_of(trees[:20])
+def codec_figures(offers: list[dict]) -> dict:
+    one, twenty = offers[:1], offers[:20]
     data1 = codec.encode_trees("tx", 1, 0.0, one)
     data20 = codec.encode_trees("tx", 1, 0.0, twenty)
-    nodes = sum(len(t["feature"]) for t in trees[:20])
+    nodes = sum(len(o["tree"]["feature"]) for o in twenty)
     per = {
         "encode_us_per_tree_1": timeit(lambda: codec.encode_trees("tx", 1, 0.0, one), 500) * 1e6,
         "decode_us_per_tree_1": timeit(lambda: codec.decode(data1), 500) * 1e6,
@@ -101,8 +118,8 @@ def codec_figures(trees: list[dict]) -> dict:
 
 def receiver(listen: str, connect: str) -> None:
     """Child process: take bundles over the mesh and raw puts; print JSON figures at the end."""
-    raw: dict[int, list[float]] = {n: [] for n in (0, *SIZES)}  # 0: clock-sized messages
-    raw_cb: dict[int, list[float]] = {n: [] for n in (0, *SIZES)}  # at zenoh's callback
+    raw: dict[int, list[float]] = {n: [] for n in (0, *CODES)}  # 0: clock-sized messages
+    raw_cb: dict[int, list[float]] = {n: [] for n in (0, *CODES)}  # at zenoh's callback
     done = []
     raw_queue: deque = deque()
     raw_ready = threading.Event()
@@ -128,7 +145,7 @@ def receiver(listen: str, connect: str) -> None:
     raw_thread = threading.Thread(target=raw_loop, daemon=True)
     raw_thread.start()
 
-    stages: dict[int, list[list[float]]] = {n: [] for n in SIZES}  # per bundle, see below
+    stages: dict[int, list[list[float]]] = {n: [] for n in CODES}  # per bundle, see below
     arrived = [0.0]  # when zenoh's callback last handed a tree bundle to the inbox
     inbox_offer, real_decode = Inbox.offer, codec.decode
 
@@ -142,7 +159,7 @@ def receiver(listen: str, connect: str) -> None:
         message = real_decode(data)
         if message.kind == "trees" and message.sender == "tx":
             end = time.monotonic()  # arrival, start of decode, end of decode (from send)
-            stages[len(message.offers)].append(
+            stages[code_of(message.offers)].append(
                 [arrived[0] - message.sim_time, start - message.sim_time, end - start]
             )
         return message
@@ -150,7 +167,7 @@ def receiver(listen: str, connect: str) -> None:
     Inbox.offer, codec.decode = timed_offer, timed_decode
     config = MeshConfig(swarm_id=SWARM, agent_id="rx", listen=[listen], connect=[connect],
                         rate_limit=1e6, rate_burst=1e6, queue_size=4096)  # fmt: skip
-    ours: dict[int, list[float]] = {n: [] for n in (0, *SIZES)}
+    ours: dict[int, list[float]] = {n: [] for n in (0, *CODES)}
     flood: list[float] = []
     last_clock = 0.0
     with Mesh(config) as mesh:
@@ -167,14 +184,14 @@ def receiver(listen: str, connect: str) -> None:
             if clock != last_clock:
                 ours[0].append(time.monotonic() - clock)
                 last_clock = clock
-            bundles: dict[float, int] = {}
+            bundles: dict[float, list[dict]] = {}
             for offer in offers:
                 if offer["sender"] == "tx":
-                    bundles[offer["sim_time"]] = bundles.get(offer["sim_time"], 0) + 1
+                    bundles.setdefault(offer["sim_time"], []).append(offer)
                 else:
                     flood.append(now)
-            for sent, n in bundles.items():
-                ours[n].append(now - sent)
+            for sent, bundle in bundles.items():
+                ours[code_of(bundle)].append(now - sent)
         counters = mesh.counters()
         raw_thread.join()
         del subs
@@ -189,23 +206,32 @@ def receiver(listen: str, connect: str) -> None:
 def run(count: int, seconds: float) -> None:
     rng = np.random.default_rng(3)
     trees, source = make_trees(20, rng)
-    print(f"trees: {source}, nodes per tree {min(len(t['feature']) for t in trees)}.."
-          f"{max(len(t['feature']) for t in trees)}")  # fmt: skip
-    figures = codec_figures(trees)
-    print(f"encode: {figures['encode_us_per_tree_1']:.0f} us/tree (1-tree bundle), "
-          f"{figures['encode_us_per_tree_20']:.0f} us/tree (20-tree bundle)")  # fmt: skip
-    print(f"decode: {figures['decode_us_per_tree_1']:.0f} us/tree (1-tree bundle), "
-          f"{figures['decode_us_per_tree_20']:.0f} us/tree (20-tree bundle)")  # fmt: skip
-    print(f"20-tree bundle: {figures['bytes_20']} bytes, {figures['nodes_20']} nodes, "
-          f"{figures['bytes_per_node']:.1f} bytes/node, decode {figures['decode_ms_bundle_20']:.3f}"
-          f" ms (target < 1 ms), encode {figures['encode_ms_bundle_20']:.3f} ms")  # fmt: skip
+    sampled_trees, _ = make_trees(20, rng, SAMPLE_FEATURES)
+    plain, sampled = offers_of(trees), offers_of(sampled_trees, rng)
+
+    def bundle(code: int) -> list[dict]:
+        return (sampled if code > SAMPLED else plain)[: code % SAMPLED]
+
+    for what, offers in (("", plain), (f" + {SAMPLES} samples x {SAMPLE_FEATURES} features",
+                                       sampled)):  # fmt: skip
+        sizes = [len(o["tree"]["feature"]) for o in offers]
+        print(f"trees{what}: {source}, nodes per tree {min(sizes)}..{max(sizes)}")
+        figures = codec_figures(offers)
+        print(f"  encode: {figures['encode_us_per_tree_1']:.0f} us/tree (1-tree bundle), "
+              f"{figures['encode_us_per_tree_20']:.0f} us/tree (20-tree bundle)")  # fmt: skip
+        print(f"  decode: {figures['decode_us_per_tree_1']:.0f} us/tree (1-tree bundle), "
+              f"{figures['decode_us_per_tree_20']:.0f} us/tree (20-tree bundle)")  # fmt: skip
+        print(f"  20-tree bundle: {figures['bytes_20']} bytes, {figures['nodes_20']} nodes, "
+              f"{figures['bytes_per_node']:.1f} bytes/node, decode "
+              f"{figures['decode_ms_bundle_20']:.3f} ms (target < 1 ms), "
+              f"encode {figures['encode_ms_bundle_20']:.3f} ms")  # fmt: skip
 
     codec_times = {}
-    for n in SIZES:
-        offers = offers_of(trees[:n])
+    for code in CODES:
+        offers = bundle(code)
         data = codec.encode_trees("tx", 0, 0.0, offers)
-        codec_times[n] = (timeit(lambda o=offers: codec.encode_trees("tx", 0, 0.0, o), 100)
-                          + timeit(lambda d=data: codec.decode(d), 100)) * 1e6  # fmt: skip
+        codec_times[code] = (timeit(lambda o=offers: codec.encode_trees("tx", 0, 0.0, o), 100)
+                             + timeit(lambda d=data: codec.decode(d), 100)) * 1e6  # fmt: skip
     plan = local_endpoints(2)
     child = subprocess.Popen(
         [sys.executable, __file__, "--receiver", plan[1].listen, plan[0].listen],
@@ -224,14 +250,14 @@ def run(count: int, seconds: float) -> None:
                 f"{SWARM}/raw", congestion_control=zenoh.CongestionControl.BLOCK, express=True
             )
             tiny = codec.encode_clock("tx", 0, 0.0)
-            publish: dict[int, list[float]] = {n: [] for n in SIZES}  # encode + put, in situ
-            encodes: dict[int, list[float]] = {n: [] for n in SIZES}  # encode alone, in situ
+            publish: dict[int, list[float]] = {n: [] for n in CODES}  # encode + put, in situ
+            encodes: dict[int, list[float]] = {n: [] for n in CODES}  # encode alone, in situ
             encode = codec.encode_trees
 
             def timed_encode(*args):
                 start = time.monotonic()
                 data = encode(*args)
-                encodes[len(args[3])].append(time.monotonic() - start)
+                encodes[code_of(args[3])].append(time.monotonic() - start)
                 return data
 
             codec.encode_trees = timed_encode
@@ -240,18 +266,18 @@ def run(count: int, seconds: float) -> None:
                 time.sleep(0.004)
                 raw_pub.put(tiny, attachment=struct.pack("<Id", 0, time.monotonic()))
                 time.sleep(0.004)
-            for n in SIZES:
-                offers = offers_of(trees[:n])
+            for code in CODES:
+                offers = bundle(code)
                 data = codec.encode_trees("tx", 0, 0.0, offers)
                 for _ in range(count):
                     sent = time.monotonic()
                     mesh.publish_trees(offers, sent)
-                    publish[n].append(time.monotonic() - sent)
+                    publish[code].append(time.monotonic() - sent)
                     time.sleep(0.004)
-                    raw_pub.put(data, attachment=struct.pack("<Id", n, time.monotonic()))
+                    raw_pub.put(data, attachment=struct.pack("<Id", code, time.monotonic()))
                     time.sleep(0.004)
             codec.encode_trees = encode
-            flood_sent = flood(session, trees[:5], seconds)
+            flood_sent = flood(session, plain[:5], seconds)
             time.sleep(0.5)
             session.put(f"{SWARM}/done", b"")
             result = json.loads(child.stdout.readline())
@@ -259,7 +285,7 @@ def run(count: int, seconds: float) -> None:
         child.wait(timeout=30)
 
     print(f"one-way latency, {count} messages each, p50 / p99 in microseconds:")
-    for n in (0, *SIZES):
+    for n in (0, *CODES):
         ours = np.array(result["ours"][str(n)]) * 1e6
         raw = np.array(result["raw"][str(n)]) * 1e6
         raw_cb = np.median(result["raw_cb"][str(n)]) * 1e6
@@ -269,22 +295,22 @@ def run(count: int, seconds: float) -> None:
             what = f"clock tick ({len(codec.encode_clock('tx', 0, 0.0))} B)"
             extra = ""
         else:
-            data = codec.encode_trees("tx", 0, 0.0, offers_of(trees[:n]))
-            what = f"{n:2d}-tree bundle ({len(data)} B)"
+            data = codec.encode_trees("tx", 0, 0.0, bundle(n))
+            what = f"{label(n)} ({len(data)} B)"
             codec_us = codec_times[n]
             extra = (f"; ours minus encode+decode ({codec_us:.0f} us): "
                      f"{(p50o - codec_us) / p50r:.2f}x")  # fmt: skip
-        print(f"  {what:24s} ours {p50o:6.0f} / {p99o:6.0f} (n={len(ours)}), "
+        print(f"  {what:34s} ours {p50o:6.0f} / {p99o:6.0f} (n={len(ours)}), "
               f"raw zenoh {p50r:5.0f} / {p99r:5.0f} (n={len(raw)}): "
               f"ours/raw at p50 {p50o / p50r:.2f}x{extra}; "
               f"raw at its callback {raw_cb:.0f}")  # fmt: skip
     print("where a bundle's time goes (in situ medians, us): encode | put | at the receiver's "
           "callback | decode starts | decode | taken  (from the send time)")  # fmt: skip
-    for n in SIZES:
+    for n in CODES:
         enc, pub = np.median(encodes[n]) * 1e6, np.median(publish[n]) * 1e6
         cb, start, dec = np.median(np.array(result["stages"][str(n)]), axis=0) * 1e6
         taken = np.median(result["ours"][str(n)]) * 1e6
-        print(f"  {n:2d} trees: {enc:5.0f} | {pub - enc:4.0f} | {cb:5.0f} | {start:5.0f} | "
+        print(f"  {label(n)}: {enc:5.0f} | {pub - enc:4.0f} | {cb:5.0f} | {start:5.0f} | "
               f"{dec:5.0f} | {taken:5.0f}")  # fmt: skip
     arrivals = np.array(result["flood"])
     if arrivals.size > 5:
@@ -295,9 +321,9 @@ def run(count: int, seconds: float) -> None:
               f"oldest-first); receiver counters {result['counters']}")  # fmt: skip
 
 
-def flood(session: zenoh.Session, trees: list[dict], seconds: float) -> int:
+def flood(session: zenoh.Session, offers: list[dict], seconds: float) -> int:
     """Put pre-encoded 5-tree bundles (fresh seq each) on the mesh's tree key as fast as we can."""
-    data = bytearray(codec.encode_trees("flood", FLOOD_SEQ0, 0.0, offers_of(trees)))
+    data = bytearray(codec.encode_trees("flood", FLOOD_SEQ0, 0.0, offers))
     at = data.index(b"\xa3seq\xcf") + 5
     publisher = session.declare_publisher(
         f"swarm/{SWARM}/trees/flood", congestion_control=zenoh.CongestionControl.BLOCK

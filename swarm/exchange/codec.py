@@ -1,15 +1,17 @@
 """The wire format: versioned msgpack messages carrying tree bundles, poses, clock ticks, goodbyes.
 
-Every message is a msgpack map ``{"v": 2, "k": kind, "from": agent_id, "seq": int, "t": sim_time,
+Every message is a msgpack map ``{"v": 3, "k": kind, "from": agent_id, "seq": int, "t": sim_time,
 ...}``. A tree bundle is columnar: each node array of all its trees travels as one little-endian
 msgpack binary (the trees' nodes one after another), beside per-tree columns (node count, fitness,
-origin, age, and indices into tables of feature-name lists and class-label lists).
+origin, age, sample count, and indices into tables of feature-name lists and class-label lists);
+the trees' training samples travel the same way, all rows in one binary and all labels in another.
 ``docs/wire.md`` is the full specification.
 
 Decoding treats every byte as untrusted: size caps are checked before anything is allocated, every
-tree is validated (indices in range, a real tree, finite thresholds, bounded depth) by a fixed
-handful of numpy calls over the whole bundle, and any failure raises :class:`DecodeError` with a
-machine-readable ``reason``; nothing else escapes :func:`decode`.
+tree is validated (indices in range, a real tree, finite thresholds and samples, sample labels in
+range, bounded depth) by a fixed handful of numpy calls over the whole bundle, and any failure
+raises :class:`DecodeError` with a machine-readable ``reason``; nothing else escapes
+:func:`decode`.
 
 >>> import numpy as np
 >>> leaf = {"features": ["r"], "classes": [0, 1], "feature": np.array([-1], np.int32),
@@ -36,7 +38,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-WIRE_VERSION = 2
+WIRE_VERSION = 3
 KINDS = ("trees", "pose", "clock", "bye")
 
 # Limits. Every one is part of the wire specification (docs/wire.md).
@@ -45,7 +47,8 @@ MAX_TREES = 64  # trees per bundle
 MAX_NODES = 4096  # nodes per tree
 MAX_DEPTH = 64  # edges from the root to the deepest leaf (a power of two: see _check_depth)
 MAX_FEATURES = 1024  # feature names per tree
-MAX_CLASSES = 256  # class labels per tree
+MAX_CLASSES = 256  # class labels per tree (so a sample's label index fits a uint8)
+MAX_SAMPLES = 1024  # training samples per tree
 MAX_STR = 256  # UTF-8 bytes of any string (ids, feature names, labels)
 MAX_MAP = 32  # entries of any map
 MAX_SEQ = (1 << 63) - 1
@@ -61,8 +64,11 @@ TREE_ARRAYS = {
     "right": _INT,
     "counts": _FLOAT,
 }
+#: name -> dtype of the sample binaries: all trees' sample rows (row-major), all their labels
+SAMPLE_ARRAYS = {"sample_x": "<f4", "sample_y": "u1"}
+_ARRAYS = {**TREE_ARRAYS, **SAMPLE_ARRAYS}
 #: the bundle's per-tree columns (msgpack arrays with one item per tree)
-TREE_COLUMNS = ("nodes", "fitness", "origin", "age", "feature_set", "class_set")
+TREE_COLUMNS = ("nodes", "fitness", "origin", "age", "feature_set", "class_set", "samples")
 assert MAX_DEPTH & (MAX_DEPTH - 1) == 0
 
 
@@ -91,7 +97,7 @@ class Message:
     sender: str
     seq: int
     sim_time: float
-    #: trees: offers ``{"tree", "fitness", "origin", "age", "sender"}``
+    #: trees: offers ``{"tree", "fitness", "origin", "age", "samples", "sender"}``
     offers: list[dict[str, Any]] = field(default_factory=list)
     #: pose: ``(x, y, yaw)``
     pose: tuple[float, float, float] | None = None
@@ -119,18 +125,32 @@ def _plain_label(label: Any) -> int | str | float:
     return label
 
 
+def _sample_arrays(offer: dict[str, Any], n_features: int, width: int) -> tuple[Any, Any]:
+    """An offer's samples as flat ``<f4`` rows and ``u1`` labels, or ``(None, None)``."""
+    samples = offer.get("samples")
+    if samples is None:
+        return None, None
+    x = np.asarray(samples["x"], dtype=SAMPLE_ARRAYS["sample_x"])
+    y = np.asarray(samples["y"])
+    if y.ndim != 1 or x.shape != (y.shape[0], n_features):
+        raise ValueError(f"samples need x of shape (n, {n_features}) and y of shape (n,)")
+    if y.size and (y.dtype.kind not in "iu" or y.min() < 0 or y.max() >= width):
+        raise ValueError(f"sample labels must be integer indices into the {width} classes")
+    return x.ravel(), y.astype(SAMPLE_ARRAYS["sample_y"])
+
+
 def bundle_fields(
     offers: list[dict[str, Any]],
-) -> tuple[dict[str, Any], np.ndarray, np.ndarray]:
+) -> tuple[dict[str, Any], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The tree fields of a bundle message (not yet validated: see :func:`read_bundle`), and the
-    arrays its binaries hold: ``ints`` (3, N) feature, left, right of all N nodes and ``floats``
-    the N thresholds, then all counts."""
+    arrays its binaries hold: ``ints`` (3, N) feature, left, right of all N nodes, ``floats``
+    the N thresholds, then all counts, and all sample rows ``x`` (flat) and labels ``y``."""
     trees = [offer["tree"] for offer in offers]
     nodes = [len(tree["feature"]) for tree in trees]
     name_sets: dict[tuple[Any, ...], int] = {}
     label_sets: dict[tuple[Any, ...], int] = {}
-    feature_set, class_set, counts = [], [], []
-    for tree, n in zip(trees, nodes, strict=True):
+    feature_set, class_set, counts, rows, xs, ys = [], [], [], [], [], []
+    for offer, tree, n in zip(offers, trees, nodes, strict=True):
         if not len(tree["threshold"]) == len(tree["left"]) == len(tree["right"]) == n:
             raise ValueError("a tree's feature, threshold, left and right need one length")
         feature_set.append(name_sets.setdefault(tuple(tree["features"]), len(name_sets)))
@@ -140,7 +160,14 @@ def bundle_fields(
         if flat.size != n * len(labels):
             raise ValueError(f"counts of {flat.size} values for {n} nodes x {len(labels)} classes")
         counts.append(flat)
+        x, y = _sample_arrays(offer, len(tree["features"]), len(labels))
+        rows.append(-1 if y is None else y.shape[0])
+        if y is not None:
+            xs.append(x)
+            ys.append(y)
     join = np.concatenate
+    x = join([np.empty(0, SAMPLE_ARRAYS["sample_x"]), *xs])
+    y = join([np.empty(0, SAMPLE_ARRAYS["sample_y"]), *ys])
     ints = join([t[k] for k in ("feature", "left", "right") for t in trees], dtype=_INT)
     floats = join([*(t["threshold"] for t in trees), *counts], dtype=_FLOAT)
     if ints.ndim != 1 or floats.ndim != 1:
@@ -153,6 +180,7 @@ def bundle_fields(
         "age": [int(offer["age"]) for offer in offers],
         "feature_set": feature_set,
         "class_set": class_set,
+        "samples": rows,
         "feature_sets": [[str(name) for name in names] for names in name_sets],
         "class_sets": [[_plain_label(label) for label in key[0]] for key in label_sets],
         "feature": ints[0].tobytes(),
@@ -160,18 +188,23 @@ def bundle_fields(
         "left": ints[1].tobytes(),
         "right": ints[2].tobytes(),
         "counts": floats[ints.shape[1] :].tobytes(),
+        "sample_x": x.tobytes(),
+        "sample_y": y.tobytes(),
     }
-    return fields, ints, floats
+    return fields, ints, floats, x, y
 
 
 def encode_trees(sender: str, seq: int, sim_time: float, offers: list[dict[str, Any]]) -> bytes:
-    """A tree bundle of 1..MAX_TREES offers {"tree": Tree.to_dict(), "fitness", "origin", "age"}."""
+    """A tree bundle of 1..MAX_TREES offers {"tree": Tree.to_dict(), "fitness", "origin", "age",
+    "samples"}; "samples" (optional) is None or {"x": (n, features) floats, "y": (n,) indices
+    into the tree's classes}."""
     if not 1 <= len(offers) <= MAX_TREES:
         raise ValueError(f"a bundle holds 1..{MAX_TREES} trees, got {len(offers)}")
-    fields, ints, floats = bundle_fields(offers)
+    fields, ints, floats, x, y = bundle_fields(offers)
     try:  # the receiver's rules, applied at the sender so that a bad tree fails here
-        nodes, _, n_features = _read_columns(fields)
+        nodes, widths, n_features, rows = _read_columns(fields)
         _check_forest(ints, floats, nodes, n_features)
+        _check_samples(x, y, widths, rows)
     except DecodeError as exc:
         raise ValueError(f"cannot encode trees: {exc}") from None
     message = _header("trees", sender, seq, sim_time)
@@ -279,20 +312,28 @@ def _number(container: dict[str, Any], name: str) -> float:
 
 def read_bundle(message: dict[str, Any], sender: str) -> list[dict[str, Any]]:
     """Validate the tree fields of an unpacked bundle; return its offers ``{"tree", "fitness",
-    "origin", "age", "sender"}``, their arrays views of one writable buffer per bundle."""
-    nodes, widths, n_features = _read_columns(message)
-    ints, floats = _read_arrays(message, nodes, widths)
+    "origin", "age", "samples", "sender"}``, their arrays views of one writable buffer per
+    bundle ("samples": None, or ``{"x": (n, features) float32, "y": (n,) uint8}``)."""
+    nodes, widths, n_features, rows = _read_columns(message)
+    ints, floats, x, y = _read_arrays(message, nodes, widths, n_features, rows)
     _check_forest(ints, floats, nodes, n_features)
+    _check_samples(x, y, widths, rows)
     feature, left, right = ints
     n_nodes = feature.shape[0]
     threshold, counts = floats[:n_nodes], floats[n_nodes:]
     feature_sets, class_sets = message["feature_sets"], message["class_sets"]
     offers = []
-    node = cell = 0
-    for n, width, fitness, origin, age, names, labels in zip(
-        nodes, widths, *(message[name] for name in TREE_COLUMNS[1:]), strict=True
-    ):
+    node = cell = row = value = 0
+    for n, width, m, r, fitness, origin, age, names, labels in zip(
+        nodes, widths, n_features, rows,
+        *(message[name] for name in TREE_COLUMNS[1:-1]),  # fitness .. class_set
+        strict=True,
+    ):  # fmt: skip
         end, cells = node + n, cell + n * width
+        samples = None
+        if r >= 0:
+            samples = {"x": x[value : value + r * m].reshape(r, m), "y": y[row : row + r]}
+            row, value = row + r, value + r * m
         tree = {
             "features": list(feature_sets[names]),
             "classes": list(class_sets[labels]),
@@ -308,6 +349,7 @@ def read_bundle(message: dict[str, Any], sender: str) -> list[dict[str, Any]]:
                 "fitness": float(fitness),
                 "origin": origin,
                 "age": age,
+                "samples": samples,
                 "sender": sender,
             }
         )
@@ -351,9 +393,9 @@ def _table(
     return table
 
 
-def _read_columns(message: dict[str, Any]) -> tuple[list[int], list[int], list[int]]:
-    """Check a bundle's per-tree columns and tables; return each tree's node count, class count
-    and feature count."""
+def _read_columns(message: dict[str, Any]) -> tuple[list[int], list[int], list[int], list[int]]:
+    """Check a bundle's per-tree columns and tables; return each tree's node count, class count,
+    feature count and sample count (-1: no samples)."""
     nodes = message.get("nodes")
     if not isinstance(nodes, list) or not nodes or set(map(type, nodes)) != {int}:
         raise DecodeError("malformed", "a tree bundle needs a non-empty 'nodes' array of integers")
@@ -377,7 +419,12 @@ def _read_columns(message: dict[str, Any]) -> tuple[list[int], list[int], list[i
         raise DecodeError("invalid", "class labels must be finite")
     n_features = _lengths(message, "feature_set", count, names)
     widths = _lengths(message, "class_set", count, labels)
-    return nodes, widths, n_features
+    rows = _column(message, "samples", count, {int})
+    if min(rows) < -1:
+        raise DecodeError("invalid", "'samples' must be -1 (none) or a sample count")
+    if max(rows) > MAX_SAMPLES:
+        raise DecodeError("limit", f"a tree has at most {MAX_SAMPLES} samples")
+    return nodes, widths, n_features, rows
 
 
 def _lengths(message: dict[str, Any], name: str, count: int, table: list[list[Any]]) -> list[int]:
@@ -390,32 +437,46 @@ def _lengths(message: dict[str, Any], name: str, count: int, table: list[list[An
 
 
 def _read_arrays(
-    message: dict[str, Any], nodes: list[int], widths: list[int]
-) -> tuple[np.ndarray, np.ndarray]:
-    """The node arrays of all trees, checked for length: ``ints`` (3, N) feature, left, right
-    and ``floats`` the N thresholds then all counts, in one writable buffer."""
+    message: dict[str, Any],
+    nodes: list[int],
+    widths: list[int],
+    n_features: list[int],
+    rows: list[int],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The node and sample arrays of all trees, checked for length: ``ints`` (3, N) feature,
+    left, right, ``floats`` the N thresholds then all counts, the flat sample rows ``x`` and
+    their labels ``y``, in one writable buffer."""
     n_nodes = sum(nodes)
     n_cells = sum(map(operator.mul, nodes, widths))
+    n_rows = sum(r for r in rows if r > 0)
+    n_values = sum(r * m for r, m in zip(rows, n_features, strict=True) if r > 0)
     parts = []
-    # floats first: the ints that follow start 8-byte aligned
+    # widest items first, so that each array starts aligned
     for name, items in (
         ("threshold", n_nodes),
         ("counts", n_cells),
         ("feature", n_nodes),
         ("left", n_nodes),
         ("right", n_nodes),
+        ("sample_x", n_values),
+        ("sample_y", n_rows),
     ):
         data = message.get(name)
+        dtype = _ARRAYS[name]
         if type(data) is not bytes:
             raise DecodeError("malformed", f"'{name}' must be a binary")
-        if len(data) != items * int(TREE_ARRAYS[name][-1]):
-            raise DecodeError("invalid", f"'{name}' must hold exactly {items} {TREE_ARRAYS[name]}")
+        if len(data) != items * int(dtype[-1]):
+            raise DecodeError("invalid", f"'{name}' must hold exactly {items} {dtype}")
         parts.append(data)
     buffer = bytearray().join(parts)  # writable, so frombuffer needs no further copy
     n_floats = n_nodes + n_cells
     floats = np.frombuffer(buffer, _FLOAT, n_floats)
-    ints = np.frombuffer(buffer, _INT, 3 * n_nodes, offset=8 * n_floats).reshape(3, n_nodes)
-    return ints, floats
+    offset = 8 * n_floats
+    ints = np.frombuffer(buffer, _INT, 3 * n_nodes, offset=offset).reshape(3, n_nodes)
+    offset += 12 * n_nodes
+    x = np.frombuffer(buffer, SAMPLE_ARRAYS["sample_x"], n_values, offset=offset)
+    y = np.frombuffer(buffer, SAMPLE_ARRAYS["sample_y"], n_rows, offset=offset + 4 * n_values)
+    return ints, floats, x, y
 
 
 #: the number of true values: a fast C call, where ndarray.any/all go through Python wrappers
@@ -423,6 +484,20 @@ _count = np.count_nonzero
 _min = np.minimum.reduce
 _max = np.maximum.reduce
 _isfinite = np.isfinite
+
+
+def _check_samples(x: np.ndarray, y: np.ndarray, widths: list[int], rows: list[int]) -> None:
+    """Sample values finite; each label an index into its tree's classes."""
+    if _count(_isfinite(x)) != x.shape[0]:
+        raise DecodeError("invalid", "sample values must be finite")
+    if not y.shape[0]:
+        return
+    if min(widths) == max(widths):
+        out_of_range = _max(y) >= widths[0]
+    else:
+        out_of_range = _count(y >= np.repeat(widths, [max(r, 0) for r in rows]))
+    if out_of_range:
+        raise DecodeError("invalid", "a sample label must index its tree's classes")
 
 
 def _check_forest(

@@ -41,16 +41,34 @@ def random_tree(
     }
 
 
+def random_samples(rng: np.random.Generator, tree: dict[str, Any], n: int) -> dict[str, Any]:
+    """``n`` random training samples ``{"x", "y"}`` for ``tree`` (its features, its classes)."""
+    return {
+        "x": rng.normal(size=(n, len(tree["features"]))).astype(np.float32),
+        "y": rng.integers(0, len(tree["classes"]), n),
+    }
+
+
 def random_offers(
-    rng: np.random.Generator, n_trees: int = 20, n_nodes: int = 101, origin: str = "r0"
+    rng: np.random.Generator,
+    n_trees: int = 20,
+    n_nodes: int = 101,
+    origin: str = "r0",
+    n_samples: int | None = None,
 ) -> list[dict[str, Any]]:
-    """``n_trees`` tree offers as the agent publishes them."""
-    return [
-        {
-            "tree": random_tree(rng, n_nodes),
-            "fitness": float(rng.random()),
-            "origin": origin,
-            "age": int(rng.integers(0, 100)),
-        }
-        for _ in range(n_trees)
-    ]
+    """``n_trees`` tree offers as the agent publishes them, with ``n_samples`` samples each
+    (None: without samples)."""
+    offers = []
+    for _ in range(n_trees):
+        tree = random_tree(rng, n_nodes)
+        samples = None if n_samples is None else random_samples(rng, tree, n_samples)
+        offers.append(
+            {
+                "tree": tree,
+                "fitness": float(rng.random()),
+                "origin": origin,
+                "age": int(rng.integers(0, 100)),
+                "samples": samples,
+            }
+        )
+    return offers

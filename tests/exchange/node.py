@@ -45,7 +45,7 @@ def run_agent(args: argparse.Namespace) -> None:
         rate_burst=args.rate,
     )
     rng = np.random.default_rng(abs(hash(args.id)) % 2**32)
-    offers = random_offers(rng, n_trees=args.trees, n_nodes=31, origin=args.id)
+    offers = random_offers(rng, n_trees=args.trees, n_nodes=31, origin=args.id, n_samples=16)
     with Mesh(config) as mesh:
         say(ev="ready", pid=os.getpid())
         next_put = time.monotonic() + args.delay
@@ -73,7 +73,9 @@ def run_flood(args: argparse.Namespace) -> None:
     """Put garbage, oversized and lying messages on the swarm's keys as fast as allowed."""
     conf = MeshConfig(swarm_id=args.swarm, agent_id=args.id, connect=args.connect).to_zenoh()
     rng = np.random.default_rng(7)
-    valid = encode_trees("someone-else", 1, 0.0, random_offers(rng, n_trees=2, n_nodes=7))
+    valid = encode_trees(
+        "someone-else", 1, 0.0, random_offers(rng, n_trees=2, n_nodes=7, n_samples=4)
+    )
     big = b"\x00" * (MAX_MESSAGE_BYTES + 1)
     with zenoh.open(conf) as session:
         say(ev="ready", pid=os.getpid())

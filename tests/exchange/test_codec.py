@@ -12,9 +12,10 @@ from hypothesis import strategies as st
 
 from swarm.exchange import codec
 from swarm.exchange.codec import DecodeError, decode
-from swarm.exchange.testing import random_offers, random_tree
+from swarm.exchange.testing import random_offers, random_samples, random_tree
 
 RNG = np.random.default_rng(42)
+ARRAYS = {**codec.TREE_ARRAYS, **codec.SAMPLE_ARRAYS}
 
 
 def offer(tree=None, **extra):
@@ -22,9 +23,10 @@ def offer(tree=None, **extra):
 
 
 def raw_bundle(*trees, **header):
-    """An unvalidated bundle message (a dict) to tamper with, then pack()."""
+    """An unvalidated bundle message (a dict) to tamper with, then pack(); 6 samples per tree."""
     message = {"v": codec.WIRE_VERSION, "k": "trees", "from": "r0", "seq": 1, "t": 0.0, **header}
-    offers = [offer(t) for t in (trees or [random_tree(RNG, 21)])]
+    trees = trees or [random_tree(RNG, 21)]
+    offers = [offer(t, samples=random_samples(RNG, t, 6)) for t in trees]
     message.update(codec.bundle_fields(offers)[0])
     return message
 
@@ -63,7 +65,10 @@ def chain(depth: int) -> dict:
 
 
 def test_tree_bundle_round_trip_keeps_arrays_types_and_metadata():
-    offers = random_offers(RNG, n_trees=5, n_nodes=51, origin="r9")
+    offers = random_offers(RNG, n_trees=5, n_nodes=51, origin="r9", n_samples=7)
+    offers[1]["samples"] = None
+    offers[2]["samples"] = random_samples(RNG, offers[2]["tree"], 0)
+    del offers[3]["samples"]  # the same as None
     message = decode(codec.encode_trees("r1", 12, 3.25, offers))
     assert (message.kind, message.sender, message.seq, message.sim_time) == (
         "trees",
@@ -82,6 +87,55 @@ def test_tree_bundle_round_trip_keeps_arrays_types_and_metadata():
             array = got["tree"][name]
             assert array.dtype == dtype and array.flags.writeable
             np.testing.assert_array_equal(array, sent["tree"][name])
+        if sent.get("samples") is None:
+            assert got["samples"] is None
+            continue
+        for name, dtype in [("x", np.float32), ("y", np.uint8)]:
+            array = got["samples"][name]
+            assert array.dtype == dtype and array.flags.writeable
+            np.testing.assert_array_equal(array, sent["samples"][name])
+    assert got["samples"]["x"].shape == (7, 8) and offers[2]["samples"]["x"].shape == (0, 8)
+
+
+def test_samples_of_trees_with_different_features_and_classes():
+    a, b = random_tree(RNG, 7, n_features=3, n_classes=2), random_tree(RNG, 9, n_classes=5)
+    offers = [
+        offer(a, samples=random_samples(RNG, a, 4)),
+        offer(b, samples=random_samples(RNG, b, 9)),
+    ]
+    got = decode(codec.encode_trees("r1", 0, 0.0, offers)).offers
+    for sent, back in zip(offers, got, strict=True):
+        np.testing.assert_array_equal(back["samples"]["x"], sent["samples"]["x"])
+        np.testing.assert_array_equal(back["samples"]["y"], sent["samples"]["y"])
+    message = raw_bundle(a, b)
+    labels = get_array(message, "sample_y")
+    labels[1] = 4  # a class of tree b, not of tree a
+    set_array(message, "sample_y", labels)
+    assert reason_of(pack(message)) == "invalid"
+
+
+@pytest.mark.parametrize(
+    "samples, match",
+    [
+        ({"x": np.zeros((3, 7)), "y": np.zeros(3, int)}, "shape"),
+        ({"x": np.zeros((3, 8)), "y": np.zeros(2, int)}, "shape"),
+        ({"x": np.zeros((3, 8)), "y": np.array([0, 4, 1])}, "indices"),
+        ({"x": np.zeros((3, 8)), "y": np.array([0, -1, 1])}, "indices"),
+        ({"x": np.zeros((3, 8)), "y": np.array([0.0, 1.0, 1.0])}, "indices"),
+        ({"x": np.full((3, 8), np.nan), "y": np.zeros(3, int)}, "finite"),
+        ({"x": np.zeros((1025, 8)), "y": np.zeros(1025, int)}, "1024"),
+    ],
+)
+def test_encoder_refuses_bad_samples(samples, match):
+    with pytest.raises(ValueError, match=match):
+        codec.encode_trees("r1", 0, 0.0, [offer(random_tree(RNG, 5), samples=samples)])
+
+
+def test_most_samples_allowed_pass():
+    tree = random_tree(RNG, 5, n_features=5)
+    samples = random_samples(RNG, tree, codec.MAX_SAMPLES)
+    got = decode(codec.encode_trees("r1", 0, 0.0, [offer(tree, samples=samples)])).offers[0]
+    assert got["samples"]["x"].shape == (codec.MAX_SAMPLES, 5)
 
 
 def test_trees_with_different_names_and_labels_share_tables_but_not_lists():
@@ -134,6 +188,15 @@ def test_deepest_allowed_tree_passes():
     decode(codec.encode_trees("r1", 0, 0.0, [offer(chain(codec.MAX_DEPTH))]))
 
 
+def test_oversized_sample_column_is_refused_before_reading_the_binaries():
+    tree = random_tree(RNG, 3, n_features=1)
+    message = raw_bundle(tree)
+    message["samples"] = [codec.MAX_SAMPLES + 1]
+    message["sample_x"] = b"\0" * 4 * (codec.MAX_SAMPLES + 1)
+    message["sample_y"] = b"\0" * (codec.MAX_SAMPLES + 1)
+    assert reason_of(pack(message)) == "limit"
+
+
 def test_pose_clock_and_goodbye_round_trip():
     pose = decode(codec.encode_pose("r2", 5, 1.5, 1.0, -2.0, 0.25))
     assert (pose.kind, pose.sender, pose.seq, pose.pose) == ("pose", "r2", 5, (1.0, -2.0, 0.25))
@@ -148,9 +211,13 @@ def test_unknown_fields_are_ignored_for_forward_compatibility():
     assert decode(pack(message)).kind == "trees"
 
 
-def test_version_1_is_refused():
+def test_versions_1_and_2_are_refused():
     v1 = bytes.fromhex("86a17601a16ba5747265657391")  # a version-1 bundle's first bytes
-    assert reason_of(pack({"v": 1, "k": "trees", "from": "r0", "seq": 1, "t": 0.0})) == "version"
+    for version in (1, 2):
+        header = {"v": version, "k": "trees", "from": "r0", "seq": 1, "t": 0.0}
+        assert reason_of(pack(header)) == "version"
+    v2 = raw_bundle(v=2)  # a whole bundle, samples and all
+    assert reason_of(pack(v2)) == "version"
     assert reason_of(v1) in {"version", "malformed"}
 
 
@@ -223,11 +290,11 @@ def tampered(mutate) -> str:
 
 
 def set_array(message, name, array):
-    message[name] = np.asarray(array, dtype=codec.TREE_ARRAYS[name]).tobytes()
+    message[name] = np.asarray(array, dtype=ARRAYS[name]).tobytes()
 
 
 def get_array(message, name):
-    return np.frombuffer(message[name], dtype=codec.TREE_ARRAYS[name]).copy()
+    return np.frombuffer(message[name], dtype=ARRAYS[name]).copy()
 
 
 def with_array(name, change):
@@ -245,7 +312,8 @@ def put(**fields):
 
 CASES = {
     "version_1": (put(v=1), "version"),
-    "version_3": (put(v=3), "version"),
+    "version_2": (put(v=2), "version"),
+    "version_4": (put(v=4), "version"),
     "version_bool": (put(v=True), "version"),
     "no_version": (lambda m: m.pop("v"), "version"),
     "kind": (put(k="weather"), "kind"),
@@ -302,6 +370,30 @@ CASES = {
         "invalid",
     ),
     "cycle_to_self": (with_array("left", lambda a: a.__setitem__(0, 0)), "invalid"),
+    "no_samples_column": (lambda m: m.pop("samples"), "malformed"),
+    "samples_not_array": (put(samples=6), "malformed"),
+    "samples_bool": (put(samples=[True]), "malformed"),
+    "samples_none_item": (put(samples=[None]), "malformed"),
+    "samples_extra_item": (put(samples=[6, 6]), "invalid"),
+    "samples_below_minus_one": (put(samples=[-2]), "invalid"),
+    "samples_over_cap": (put(samples=[codec.MAX_SAMPLES + 1]), "limit"),
+    "samples_count_mismatch": (put(samples=[5]), "invalid"),
+    "samples_absent_but_sent": (put(samples=[-1]), "invalid"),
+    "samples_zero_but_sent": (put(samples=[0]), "invalid"),
+    "no_sample_x": (lambda m: m.pop("sample_x"), "malformed"),
+    "sample_y_not_bin": (put(sample_y=[0, 1]), "malformed"),
+    "short_sample_x": (lambda m: m.update(sample_x=m["sample_x"][:-4]), "invalid"),
+    "truncated_sample_x": (lambda m: m.update(sample_x=m["sample_x"][:-1]), "invalid"),
+    "long_sample_y": (lambda m: m.update(sample_y=m["sample_y"] + b"\0"), "invalid"),
+    "sample_x_as_float64": (
+        lambda m: m.update(sample_x=get_array(m, "sample_x").astype("<f8").tobytes()),
+        "invalid",
+    ),
+    "sample_features_mismatch": (put(feature_sets=[["a", "b"]]), "invalid"),
+    "nan_sample": (with_array("sample_x", lambda a: a.__setitem__(7, np.nan)), "invalid"),
+    "inf_sample": (with_array("sample_x", lambda a: a.__setitem__(0, -np.inf)), "invalid"),
+    "label_out_of_range": (with_array("sample_y", lambda a: a.__setitem__(5, 4)), "invalid"),
+    "label_far_out": (with_array("sample_y", lambda a: a.__setitem__(0, 255)), "invalid"),
 }
 
 
@@ -369,7 +461,7 @@ def test_non_bytes_input_is_refused_with_the_named_error():
 # ------------------------------------------------------------------------------------------- fuzz
 
 VALID = [
-    codec.encode_trees("r1", 1, 1.0, random_offers(RNG, n_trees=3, n_nodes=15)),
+    codec.encode_trees("r1", 1, 1.0, random_offers(RNG, n_trees=3, n_nodes=15, n_samples=5)),
     codec.encode_pose("r1", 2, 1.0, 0.0, 1.0, 2.0),
     codec.encode_clock("r1", 3, 4.0),
 ]
@@ -417,10 +509,14 @@ def test_fuzz_structured_tampering(data):
     """Random edits to decoded fields (not bytes) still only ever give the named error."""
     message = copy.deepcopy(msgpack.unpackb(VALID[0]))
     if data.draw(st.booleans()):
-        name = data.draw(st.sampled_from(sorted(codec.TREE_ARRAYS)))
+        name = data.draw(st.sampled_from(sorted(ARRAYS)))
         array = get_array(message, name)
         index = data.draw(st.integers(0, array.size - 1))
-        array[index] = data.draw(st.integers(-3, 40) if array.dtype.kind == "i" else st.floats())
+        kind = array.dtype.kind
+        values = {"i": st.integers(-3, 40), "u": st.integers(0, 255)}.get(kind)
+        if values is None:
+            values = st.floats(width=8 * array.dtype.itemsize)
+        array[index] = data.draw(values)
         set_array(message, name, array)
     else:  # a column or table item replaced by any small value
         name = data.draw(st.sampled_from([*codec.TREE_COLUMNS, "feature_sets", "class_sets"]))

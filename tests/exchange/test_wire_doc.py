@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from swarm.exchange import codec
-from swarm.exchange.testing import random_offers, random_tree
+from swarm.exchange.testing import random_offers, random_samples, random_tree
 
 DOC = (Path(__file__).resolve().parents[2] / "docs" / "wire.md").read_text()
 
@@ -39,18 +39,23 @@ def test_the_hex_examples_are_what_the_encoder_writes():
         "right": np.array([2, -1, -1], np.int32),
         "counts": np.array([[3.0, 2.0], [3.0, 0.0], [0.0, 2.0]]),
     }
-    offer = {"tree": tree, "fitness": 0.75, "origin": "r1", "age": 2}
+    samples = {"x": np.array([[0.25], [0.75]]), "y": np.array([0, 1])}
+    offer = {"tree": tree, "fitness": 0.75, "origin": "r1", "age": 2, "samples": samples}
     bundle, clock = hex_blocks()
-    assert bundle == codec.encode_trees("r1", 7, 12.5, [offer]) and len(bundle) == 295
+    assert bundle == codec.encode_trees("r1", 7, 12.5, [offer]) and len(bundle) == 337
     assert clock == codec.encode_clock("r1", 8, 12.5)
 
 
 def test_the_outside_decoder_agrees_with_the_reference_decoder():
     decode_bundle = outside_decoder()
-    offers = random_offers(np.random.default_rng(2), n_trees=4)
+    rng = np.random.default_rng(2)
+    offers = random_offers(rng, n_trees=4, n_samples=6)
+    offers[2]["samples"] = None
+    offers[3]["samples"] = random_samples(rng, offers[3]["tree"], 0)
     other = random_tree(np.random.default_rng(3), 9, n_features=3, n_classes=2)
     other["classes"] = ["rock", "sand"]
-    offers.insert(1, {"tree": other, "fitness": 0.5, "origin": "r7", "age": 9})
+    samples = random_samples(rng, other, 5)
+    offers.insert(1, {"tree": other, "fitness": 0.5, "origin": "r7", "age": 9, "samples": samples})
     data = codec.encode_trees("r1", 1, 0.0, offers)
     theirs = decode_bundle(data)
     ours = codec.decode(data).offers
@@ -60,6 +65,12 @@ def test_the_outside_decoder_agrees_with_the_reference_decoder():
         assert a["counts"] == b["tree"]["counts"].ravel().tolist()
         assert a["features"] == b["tree"]["features"] and a["classes"] == b["tree"]["classes"]
         assert (a["fitness"], a["origin"], a["age"]) == (b["fitness"], b["origin"], b["age"])
+        if b["samples"] is None:
+            assert a["samples"] is None
+        else:
+            assert a["samples"]["x"] == b["samples"]["x"].tolist()
+            assert a["samples"]["y"] == b["samples"]["y"].tolist()
+    assert sum(o["samples"] is None for o in theirs) == 1
 
 
 def test_the_outside_decoder_refuses_what_breaks_a_rule():
@@ -67,7 +78,12 @@ def test_the_outside_decoder_refuses_what_breaks_a_rule():
     good = msgpack.unpackb(hex_blocks()[0])
     for change in (
         {"v": 1},
+        {"v": 2},
         {"nodes": [4]},
+        {"samples": [3]},
+        {"samples": [-1]},
+        {"sample_y": b"\x00\x02"},  # class 2 of 2
+        {"sample_x": good["sample_x"][:4] + b"\x00\x00\xc0\x7f"},  # NaN
         {"class_set": [1]},
         {"left": good["right"]},
         {"threshold": good["threshold"][:-8] + b"\x00" * 6 + b"\xf0\x7f"},  # the last: inf
