@@ -95,9 +95,11 @@ def _coerce(section: str, name: str, spec: dataclasses.Field, value: Any) -> Any
 
 #: the forest a robot learns with where ``[forest]`` says nothing: a robot labels a cell or two a
 #: second, so every tree gets most samples and grows at each one, on all features, down to
-#: one-sample leaves; a class known to few voters (a peer's adopted trees) counts in proportion
-ROBOT_FOREST = {"k": 15, "mutation_period": 1, "min_samples_leaf": 1, "feature_fraction": 1.0,
-                "class_quorum": 0.5}
+#: three-sample leaves; the two fittest make a child every 10 samples (so that the samples S_i
+#: that adopted trees brought spread through the population); a class known to few voters (a
+#: peer's adopted trees) counts in proportion
+ROBOT_FOREST = {"k": 15, "mutation_period": 1, "min_samples_leaf": 3, "feature_fraction": 1.0,
+                "class_quorum": 0.5, "recombination_period": 10}
 
 
 @dataclass(frozen=True)

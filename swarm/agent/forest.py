@@ -69,6 +69,9 @@ class Member:
     fitness: float
     origin: str  # "self" or the id of the agent it came from
     age: int  # samples the forest has seen since the tree was born or adopted
+    samples: tuple[np.ndarray, np.ndarray] | None = None
+    """Its reservoir S_i: looks (n, len(tree.features)) in the tree's feature order and labels as
+    indices into ``tree.classes`` (complete rows of the classes the tree knows only)."""
 
 
 class _Pack:
@@ -840,10 +843,13 @@ class EvolutionaryForest:
             0.0,
         )
         self._place(weakest, child, fitness, "self", cols, tcls)
-        m = ys.size
-        self._res_X[weakest, :m] = Xs
-        self._res_y[weakest, :m] = ys
-        self._res_n[weakest] = m
+        self._fill_reservoir(weakest, Xs, ys)
+
+    def _fill_reservoir(self, i: int, Xg: np.ndarray, yi: np.ndarray) -> None:
+        m = yi.size
+        self._res_X[i, :m] = Xg
+        self._res_y[i, :m] = yi
+        self._res_n[i] = m
 
     def _place(self, i: int, tree: Tree, fitness: float, origin: str, cols, tcls) -> None:
         self._trees[i] = tree
@@ -927,10 +933,21 @@ class EvolutionaryForest:
         order = np.argsort(-self._fitness, kind="stable")[:n]
         return [
             Member(
-                self._trees[i].copy(), float(self._fitness[i]), self._origin[i], int(self._age[i])
+                self._trees[i].copy(),
+                float(self._fitness[i]),
+                self._origin[i],
+                int(self._age[i]),
+                self._samples_of(int(i)),
             )
             for i in order
         ]
+
+    def _samples_of(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        n = int(self._res_n[i])
+        X = self._res_X[i, :n][:, self._tcols[i]]
+        y = self._lcls[i, self._res_y[i, :n]]
+        keep = (y >= 0) & np.isfinite(X).all(axis=1)
+        return X[keep].astype(np.float32), y[keep]
 
     def score_tree(self, tree: Tree) -> float | None:
         """Accuracy of ``tree`` on the recent-sample buffer, over the samples of classes the tree
@@ -953,13 +970,20 @@ class EvolutionaryForest:
             return None
         return float((mapped[known] == y[known]).mean())
 
-    def adopt(self, tree: Tree | dict, origin: str, fitness: float | None = None) -> bool:
+    def adopt(
+        self,
+        tree: Tree | dict,
+        origin: str,
+        fitness: float | None = None,
+        samples: tuple[Any, Any] | None = None,
+    ) -> bool:
         """Let a tree from elsewhere compete; True if it entered the population.
 
         It is scored on the recent-sample buffer (all out-of-bag for it). With an empty buffer it
         gets ``fitness`` (the sender's claim), capped at the population's median. It replaces the
-        weakest tree if it scores higher. It then lives like any tree: it starts an empty
-        reservoir, its counts keep updating, and it mutates and dies by the same rule.
+        weakest tree if it scores higher. It then lives like any tree: its reservoir starts with
+        ``samples`` (its S_i as :attr:`Member.samples` gives them; empty if None), its counts keep
+        updating, and it mutates, recombines and dies by the same rules.
         """
         tree = Tree.from_dict(tree) if isinstance(tree, dict) else tree.copy()
         score = self.score_tree(tree)
@@ -974,6 +998,12 @@ class EvolutionaryForest:
         cols = np.array([self._fidx[f] for f in tree.features], dtype=np.int64)
         tcls = np.array([self._cidx[c] for c in tree.classes], dtype=np.int64)
         self._place(weakest, tree, score, str(origin), cols, tcls)
+        if samples is not None:
+            X, y = (np.asarray(a) for a in samples)
+            m = min(len(y), self.reservoir_size)
+            Xg = np.full((m, len(self._features)), np.nan)
+            Xg[:, cols] = X[:m]
+            self._fill_reservoir(weakest, Xg, tcls[np.asarray(y[:m], dtype=np.int64)])
         return True
 
     def stats(self) -> list[dict[str, Any]]:

@@ -1,7 +1,9 @@
 """What the agent needs from the network, declared here so that the agent never imports zenoh.
 
 Trees cross as plain data: a *tree offer* is a dict
-``{"tree": Tree.to_dict(), "fitness": float, "origin": str, "age": int}``; received offers also
+``{"tree": Tree.to_dict(), "fitness": float, "origin": str, "age": int, "samples": S}`` with ``S``
+the tree's samples ``{"x": (n, features) float32 looks, "y": (n,) indices into the tree's
+classes}`` or None; received offers also
 carry ``"sender"`` (the agent id they came from) and ``"sim_time"`` (the sender's sim time when it
 published them). ``swarm.exchange.mesh.Mesh`` satisfies this protocol.
 """

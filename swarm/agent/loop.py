@@ -376,7 +376,8 @@ class Agent:
         # sending them on again would only flood the others with variants of the same knowledge
         own = [m for m in self.forest.fittest(self.forest.n_trees) if m.origin == "self"]
         offers = [{"tree": m.tree.to_dict(), "fitness": float(m.fitness), "origin": self.id,
-                   "age": int(m.age)} for m in own[: self.cfg.share_trees]]
+                   "age": int(m.age), "samples": {"x": m.samples[0], "y": m.samples[1]}}
+                  for m in own[: self.cfg.share_trees]]
         if offers:
             self.gossip.publish_trees(offers, t)
             self.record.trees_sent += len(offers)
@@ -395,7 +396,9 @@ class Agent:
         if key in self._seen_trees:
             return
         self._seen_trees.add(key)
-        if self.forest.adopt(tree, origin=str(offer.get("origin") or offer.get("sender"))):
+        samples = offer.get("samples")
+        if self.forest.adopt(tree, origin=str(offer.get("origin") or offer.get("sender")),
+                             samples=None if samples is None else (samples["x"], samples["y"])):
             self.record.trees_adopted += 1
             self.record.adoptions.append((round(t, 3), round(wallclock.time(), 3)))
             self.telemetry.event(t, f"adopted a tree from {offer.get('origin')}")

@@ -17,8 +17,8 @@ per visit), so that a robot deep in mud knows it before it has crawled out of th
 >>> obs = w.reset()
 >>> for _ in range(60):
 ...     samples += lab.update(w.step((0.8, 0.8)))
->>> sorted({kp for _, kp in samples})
-[1.0]
+>>> [(kp, float(w.map.kp[cell])) for cell, kp in samples]  # off the pad into the scrub moat
+[(1.0, 1.0), (1.0, 1.0), (0.5, 0.5)]
 """
 
 from __future__ import annotations

@@ -2,8 +2,11 @@
 
 Three fixed reference maps in the spirit of Manko et al. (2016), Figure 2 — regions of high and low
 passability that the straight lines from starts to goals cross — and seeded random maps.
-Every map is 40 x 40 m of 0.5 m cells, walled by a border of rock, with a clear start strip
-along its -y edge.
+Every map is 40 x 40 m of 0.5 m cells, walled by a border of rock. A layout draws where ground is
+firm, slow or a wall; each quarter of the map decides which kinds its slow ground is
+(``REGION_GROUND``). Robots start in the corners, each on a pad in a moat of a ground of its own
+(``HOME_GROUND``) inside a clearing, and tour the other quarters clockwise, so that each robot first
+learns a different ground and later meets ground that another robot learned first.
 Starts and goals are checked reachable through passable cells with a margin for the robot's size.
 Everything is built with numpy arrays from fixed seeds: the same name gives the same map.
 
@@ -34,8 +37,6 @@ CELL_SIZE = 0.5
 SIZE_M = 40.0
 N_ROBOTS = 8
 GOALS_PER_ROBOT = 3
-START_ROWS = 6
-"""Rows 1..START_ROWS-1 along the -y edge are cleared meadow for the starts."""
 
 _T = TYPE_INDEX
 
@@ -170,7 +171,8 @@ def _pick(noise: np.ndarray, a: str, b: str) -> np.ndarray:
 
 
 def _layout_bands(rng: np.random.Generator, n: int) -> np.ndarray:
-    """Bands across the map (mud/marsh, a rock wall, sand/scrub, marsh) each with a few gaps."""
+    """Bands across the map (slow ground, a wall, slower and slow ground) each with a few gaps;
+    the quarters then decide the kinds of slow ground, as for every layout."""
     x, y = _grid(n)
     types = _background(rng, n)
     wave = 1.2 * _smooth_noise(rng, (n, n), 4.0)
@@ -194,7 +196,7 @@ def _layout_bands(rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 def _layout_islands(rng: np.random.Generator, n: int) -> np.ndarray:
-    """Islands of every kind of hard ground scattered over a meadow."""
+    """Islands of slow ground and walls scattered over a meadow."""
     types = _background(rng, n)
     blobs = _smooth_noise(rng, (n, n), 3.5)
     kind = _smooth_noise(rng, (n, n), 7.0)
@@ -207,7 +209,7 @@ def _layout_islands(rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 def _layout_corridor(rng: np.random.Generator, n: int) -> np.ndarray:
-    """A marsh and mud plain with sand patches and outcrops, crossed by a winding firm corridor."""
+    """A plain of slow ground with patches and outcrops, crossed by a winding firm corridor."""
     x, y = _grid(n)
     types = _pick(_smooth_noise(rng, (n, n), 3.0), "marsh", "mud")
     types[_smooth_noise(rng, (n, n), 3.0) > 1.0] = _T["sand"]
@@ -236,45 +238,89 @@ def _layout_random(rng: np.random.Generator, n: int) -> np.ndarray:
     return types
 
 
-# ---------------------------------------------------------------- starts and goals
+# ---------------------------------------------------------------- regions, starts and goals
+
+REGION_GROUND = (("mud",), ("marsh", "sand"), ("marsh",), ("mud", "scrub"))
+"""The slow ground of each quarter of the map, in the order south-west, north-west, north-east,
+south-east (clockwise): wherever a layout puts slow ground, the quarter decides which kind (of
+two, patch by patch)."""
+HOME_REGION = (0, 2, 1, 3, 0, 2, 1, 3)
+"""The quarter each robot starts in: robots 0 and 1 in opposite corners, 2 and 3 in the others."""
+HOME_GROUND = ("mud", "sand", "marsh", "scrub")
+"""The ground of the moat around the starts of each quarter."""
+PAD_RADIUS = 1.5
+MOAT_WIDTH = 2.0
+CLEAR_RADIUS = 6.0
+"""Each start is a clear pad ringed by a moat of its quarter's home ground, which every robot
+(oracle too) must cross to leave, in a clearing: each robot first meets, and learns, a ground of
+its own, and the quarters' slow ground is what other robots learned first."""
+_START_SPOTS = ((14.0, 14.0), (15.0, 6.0))  # |x|, |y| of a quarter's first and second start
+_SIGNS = ((-1, -1), (-1, 1), (1, 1), (1, -1))  # (x, y) signs of the quarters, clockwise from SW
+def _region(x: np.ndarray, y: np.ndarray, warp: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Quarter (0 SW, 1 NW, 2 NE, 3 SE) of each point, with borders bent by ``warp``."""
+    east, north = (x + warp[0]) >= 0, (y + warp[1]) >= 0
+    return np.where(east, np.where(north, 2, 3), np.where(north, 1, 0))
 
 
-def _starts(n: int) -> list[tuple[float, float, float]]:
-    """Eight starts along the cleared strip at the -y edge, facing +y."""
-    xs = np.linspace(-15.75, 15.75, N_ROBOTS)
-    y = -SIZE_M / 2 + CELL_SIZE * (START_ROWS / 2 + 0.5)
-    return [(float(x), float(y), float(np.pi / 2)) for x in xs]
+def _starts() -> list[tuple[float, float, float]]:
+    """Eight starts, two a quarter (the first four one a quarter), each facing the map centre."""
+    out = []
+    for i, q in enumerate(HOME_REGION):
+        sx, sy = _SIGNS[q]
+        ax, ay = _START_SPOTS[i // 4]
+        x, y = sx * ax, sy * ay
+        out.append((x, y, float(np.arctan2(-y, -x))))
+    return out
+
+
+def _themed(rng: np.random.Generator, types: np.ndarray) -> np.ndarray:
+    """The layout's slow ground turned into its quarter's kinds, and the starts' clearings."""
+    n = types.shape[0]
+    x, y = _grid(n)
+    warp = (2.0 * _smooth_noise(rng, (n, n), 5.0), 2.0 * _smooth_noise(rng, (n, n), 5.0))
+    region = _region(x, y, warp)
+    mix = _smooth_noise(rng, (n, n), 2.0) > 0
+    slow = (TYPE_KP[types] > 0) & (TYPE_KP[types] < 1)
+    out = types.copy()
+    for q, kinds in enumerate(REGION_GROUND):
+        pick = _T[kinds[0]] if len(kinds) == 1 else np.where(mix, _T[kinds[0]], _T[kinds[1]])
+        here = slow & (region == q)
+        out[here] = np.broadcast_to(pick, types.shape)[here]
+    starts = [(np.hypot(x - sx, y - sy), q) for (sx, sy, _), q in zip(_starts(), HOME_REGION)]
+    for r, _ in starts:
+        out[(r < CLEAR_RADIUS) & (TYPE_KP[out] < 1)] = _T["meadow"]
+    for r, q in starts:
+        out[r < PAD_RADIUS + MOAT_WIDTH] = _T[HOME_GROUND[q]]
+    for r, _ in starts:
+        out[r < PAD_RADIUS] = _T["meadow"]
+    return out
 
 
 def _goals(
     rng: np.random.Generator, m_types: np.ndarray, reachable: np.ndarray, kp: np.ndarray
 ) -> list[list[tuple[float, float]]]:
-    """Three goals a robot: one in each third of the map (from -y to +y), each robot in its own
-    column of the map per third, the columns shuffled per third so that paths cross the map."""
+    """Three goals a robot, one in each other quarter, clockwise from its own: robots that start
+    in different quarters visit each quarter at different times, so what one robot learned first
+    is ahead of another (a goal is on firm ground, 3 m inside its quarter, away from the starts)."""
     n = m_types.shape[0]
-    rows_lo = START_ROWS + 4
-    band_edges = np.linspace(rows_lo, n - 2, GOALS_PER_ROBOT + 1).astype(int)
-    col_edges = np.linspace(2, n - 2, N_ROBOTS + 1).astype(int)
-    good = reachable & (kp >= 1.0)
-    ok = reachable
-    goals: list[list[tuple[float, float]]] = [[] for _ in range(N_ROBOTS)]
-    c = -SIZE_M / 2 + (np.arange(n) + 0.5) * CELL_SIZE
-    for k in range(GOALS_PER_ROBOT):
-        perm = rng.permutation(N_ROBOTS)
-        r0, r1 = band_edges[k], band_edges[k + 1]
-        for i in range(N_ROBOTS):
-            c0, c1 = col_edges[perm[i]], col_edges[perm[i] + 1]
-            region = np.zeros_like(reachable)
-            region[r0:r1, c0:c1] = True
-            cand = np.argwhere(region & good)
+    x, y = _grid(n)
+    margin = 3.0
+    inside = (np.abs(x) > margin) & (np.abs(y) > margin) & (np.abs(x) < 18) & (np.abs(y) < 18)
+    quarter = _region(x, y, (np.zeros_like(x), np.zeros_like(y)))
+    away = np.ones_like(reachable)
+    for sx, sy, _ in _starts():
+        away &= np.hypot(x - sx, y - sy) > CLEAR_RADIUS + 1.0
+    goals: list[list[tuple[float, float]]] = []
+    for home in HOME_REGION:
+        tour = []
+        for step in (1, 2, 3):
+            region = inside & away & (quarter == (home + step) % 4) & reachable
+            cand = np.argwhere(region & (kp >= 1.0))
             if len(cand) == 0:
-                cand = np.argwhere(region & ok)
-            if len(cand) == 0:  # nothing reachable in the region: the nearest reachable cell
-                centre = np.array([(r0 + r1) / 2, (c0 + c1) / 2])
-                allc = np.argwhere(ok)
-                cand = allc[[np.argmin(((allc - centre) ** 2).sum(1))]]
-            r, cc = cand[rng.integers(len(cand))]
-            goals[i].append((float(c[cc]), float(c[r])))
+                cand = np.argwhere(region)
+            r, c = cand[rng.integers(len(cand))]
+            tour.append((float(x[r, c]), float(y[r, c])))
+        goals.append(tour)
     return goals
 
 
@@ -293,8 +339,7 @@ def _build(
     """A map from a layout: cleared start strip, rock border, generated starts and goals."""
     n = int(round(SIZE_M / CELL_SIZE))
     rng = np.random.default_rng(seed)
-    types = layout(rng, n).astype(np.int64)
-    types[1:START_ROWS, 1:-1] = _T["meadow"]  # the start strip
+    types = _themed(rng, layout(rng, n).astype(np.int64))
     return from_types(name, types, seed=seed, description=description, rng=rng)
 
 
@@ -311,8 +356,8 @@ def from_types(
 ) -> Map:
     """A map from a grid of terrain type indices (a rock border is added around it).
 
-    Starts default to eight along the -y edge, goals to three per robot drawn over the map; both
-    must lie on cells reachable from the starts.
+    Starts default to the eight corner starts, goals to three per robot in the other quarters;
+    both must lie on cells reachable from the starts.
     """
     rng = np.random.default_rng(seed) if rng is None else rng
     types = np.array(types, dtype=np.int64)
@@ -321,7 +366,7 @@ def from_types(
     types[:, [0, -1]] = _T["rock"]
     kp = TYPE_KP[types].astype(float)
     origin = (-cols * cell_size / 2, -rows * cell_size / 2)
-    starts = _starts(rows) if starts is None else [tuple(map(float, s)) for s in starts]
+    starts = _starts() if starts is None else [tuple(map(float, s)) for s in starts]
     traversable = traversable_mask(kp)
     start_xy = np.array([s[:2] for s in starts])
     start_cells = np.floor((start_xy - origin) / cell_size).astype(int)[:, ::-1]
@@ -349,14 +394,14 @@ def from_types(
 
 
 _REFERENCE: dict[str, tuple[str, Callable[[np.random.Generator, int], np.ndarray], int]] = {
-    "bands": ("four bands of hard ground across the map, each with a few gaps", _layout_bands, 11),
+    "bands": ("four bands of slow ground and walls across the map, with gaps", _layout_bands, 11),
     "islands": (
-        "islands of every kind of hard ground scattered over a meadow",
+        "islands of slow ground and walls scattered over a meadow",
         _layout_islands,
         12,
     ),
     "corridor": (
-        "a marsh plain crossed by one winding corridor of firm ground",
+        "a plain of slow ground crossed by one winding corridor of firm ground",
         _layout_corridor,
         13,
     ),

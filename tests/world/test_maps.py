@@ -4,8 +4,15 @@ import numpy as np
 import pytest
 
 from swarm.world.check import check_map
-from swarm.world.maps import MAP_NAMES, UnknownMapError, load_map, random_map
-from swarm.world.terrain import KP_CLASSES
+from swarm.world.maps import (
+    HOME_GROUND,
+    HOME_REGION,
+    MAP_NAMES,
+    UnknownMapError,
+    load_map,
+    random_map,
+)
+from swarm.world.terrain import KP_CLASSES, TYPE_INDEX
 
 ALL_MAPS = [*MAP_NAMES, "random:0", "random:1", "random:42"]
 
@@ -56,14 +63,30 @@ def test_unknown_map_one_line(bad):
     assert isinstance(e.value, ValueError)
 
 
-def test_goals_cover_the_map():
-    for name in MAP_NAMES:
-        m = load_map(name)
-        g = np.array([p for goals in m.goals for p in goals])
-        x0, x1, y0, y1 = m.extent
-        assert g[:, 0].max() - g[:, 0].min() > 0.7 * (x1 - x0)
-        assert g[:, 1].max() - g[:, 1].min() > 0.6 * (y1 - y0)
-        assert all(len(goals) == 3 for goals in m.goals)
+def _quarter(x: float, y: float) -> int:
+    return (1 if y >= 0 else 0) if x < 0 else (2 if y >= 0 else 3)
+
+
+@pytest.mark.parametrize("name", MAP_NAMES)
+def test_each_robot_tours_the_other_quarters_clockwise(name):
+    m = load_map(name)
+    for i, (start, goals) in enumerate(zip(m.starts, m.goals, strict=True)):
+        home = HOME_REGION[i]
+        assert _quarter(*start[:2]) == home
+        assert [_quarter(*g) for g in goals] == [(home + k) % 4 for k in (1, 2, 3)]
+
+
+@pytest.mark.parametrize("name", MAP_NAMES)
+def test_every_start_is_a_pad_in_a_moat_of_its_home_ground(name):
+    m = load_map(name)
+    angles = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    for i, (x, y, _) in enumerate(m.starts):
+        home = TYPE_INDEX[HOME_GROUND[HOME_REGION[i]]]
+        ring = np.stack([x + 2.5 * np.cos(angles), y + 2.5 * np.sin(angles)], axis=1)
+        cells = m.cell_of(ring)
+        assert np.all(m.types[cells[:, 0], cells[:, 1]] == home), f"robot {i}"
+        r, c = m.cell_of(np.array([x, y]))
+        assert m.kp[r, c] == 1.0
 
 
 def test_cell_geometry():
