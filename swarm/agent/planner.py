@@ -80,13 +80,18 @@ def plan(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> lis
     width = cols + 2
     costs = np.pad(c, 1).ravel().tolist()
     walls = np.pad(~free, 1, constant_values=True).ravel().tolist()
-    steps = [(dr * width + dq, dr * width, dq, length) for dr, dq, length in _NEIGHBOURS]
+    straight = [(dr * width + dq, length) for dr, dq, length in _NEIGHBOURS if not (dr and dq)]
+    diagonal_steps = [(dr * width + dq, dr * width, dq, length)
+                      for dr, dq, length in _NEIGHBOURS if dr and dq]
     source, target = (sr + 1) * width + sc + 1, (gr + 1) * width + gc + 1
     best = [math.inf] * len(costs)
     best[source] = 0.0
     parent = [-1] * len(costs)
     frontier = [(0.0, 0.0, source)]
-    diagonal = SQRT2 - 1.0
+    # the octile distance to the goal at the cheapest cell cost, for every padded cell
+    dy, dx = np.abs(np.arange(rows + 2) - 1 - gr), np.abs(np.arange(width) - 1 - gc)
+    far, near = np.maximum.outer(dy, dx), np.minimum.outer(dy, dx)
+    heuristic = (floor * (far + (SQRT2 - 1.0) * near)).ravel().tolist()
     while frontier:
         _, g, here = heapq.heappop(frontier)
         if here == target:
@@ -97,17 +102,24 @@ def plan(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> lis
         if g > best[here]:
             continue
         here_cost = costs[here]
-        for offset, down, across, length in steps:
+        for offset, length in straight:
             there = here + offset
-            if walls[there] or (down and across and (walls[here + across] or walls[here + down])):
+            if walls[there]:
                 continue
             ng = g + length * 0.5 * (here_cost + costs[there])
             if ng < best[there]:
                 best[there] = ng
                 parent[there] = here
-                dx, dy = abs(there // width - 1 - gr), abs(there % width - 1 - gc)
-                h = floor * (max(dx, dy) + diagonal * min(dx, dy))
-                heapq.heappush(frontier, (ng + h, ng, there))
+                heapq.heappush(frontier, (ng + heuristic[there], ng, there))
+        for offset, down, across, length in diagonal_steps:
+            there = here + offset
+            if walls[there] or walls[here + across] or walls[here + down]:
+                continue
+            ng = g + length * 0.5 * (here_cost + costs[there])
+            if ng < best[there]:
+                best[there] = ng
+                parent[there] = here
+                heapq.heappush(frontier, (ng + heuristic[there], ng, there))
     raise NoPath(f"no path from {start} to {goal} through cells believed passable")
 
 

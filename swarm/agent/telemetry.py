@@ -16,6 +16,8 @@ import numpy as np
 APPLICATION_ID = "swarm"
 TIMELINE = "sim_time"
 TRAJECTORY_EVERY = 8        # poses between re-logs of the whole trajectory (its size grows)
+POSE_BATCH = 20             # poses sent together (one columnar send costs about one log call)
+FOREST_BATCH = 10           # forest fitness points sent together
 
 
 class Recorder:
@@ -29,6 +31,8 @@ class Recorder:
         self._rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
         self._rec.save(str(path))
         self._trajectory: list[tuple[float, float]] = []
+        self._poses: list[tuple[float, float, float, float]] = []
+        self._forest: list[tuple[float, float, float, float]] = []
 
     def terrain(self, colours: np.ndarray, origin: tuple[float, float], cell_size: float) -> None:
         """The map as a static image, in world coordinates (row 0 is the -y edge)."""
@@ -40,15 +44,29 @@ class Recorder:
             scale=[cell_size, -cell_size, 1.0]), static=True)
 
     def pose(self, time: float, x: float, y: float, yaw: float) -> None:
-        rr = self._rr
-        self._rec.set_time(TIMELINE, duration=time)
+        """The robot's heading arrow (sent ``POSE_BATCH`` at a time) and its trajectory."""
+        self._poses.append((time, x, y, yaw))
         self._trajectory.append((x, y))
-        base = f"robots/{self._id}"
-        self._rec.log(f"{base}/pose", rr.Arrows2D(
-            origins=[[x, y]], vectors=[[0.6 * np.cos(yaw), 0.6 * np.sin(yaw)]],
-            labels=[self._id]))
+        if len(self._poses) >= POSE_BATCH:
+            self._send_poses()
         if len(self._trajectory) % TRAJECTORY_EVERY == 1:
-            self._rec.log(f"{base}/trajectory", rr.LineStrips2D([self._trajectory]))
+            self._rec.set_time(TIMELINE, duration=time)
+            strip = self._rr.LineStrips2D([self._trajectory])
+            self._rec.log(f"robots/{self._id}/trajectory", strip)
+
+    def _send_poses(self) -> None:
+        if not self._poses:
+            return
+        rr = self._rr
+        t, x, y, yaw = np.array(self._poses).T
+        self._poses = []
+        self._rec.send_columns(
+            f"robots/{self._id}/pose",
+            indexes=[rr.TimeColumn(TIMELINE, duration=t)],
+            columns=rr.Arrows2D.columns(
+                origins=np.stack([x, y], axis=1),
+                vectors=0.6 * np.stack([np.cos(yaw), np.sin(yaw)], axis=1),
+                labels=[self._id] * len(t)))
 
     def path(self, time: float, waypoints: np.ndarray) -> None:
         self._rec.set_time(TIMELINE, duration=time)
@@ -61,18 +79,29 @@ class Recorder:
         self._rec.log(f"robots/{self._id}/belief", self._rr.Image(grey))
 
     def forest(self, time: float, best: float, mean: float, size: float) -> None:
+        """Best and mean fitness and mean size of the forest (sent ``FOREST_BATCH`` at a time)."""
+        self._forest.append((time, best, mean, size))
+        if len(self._forest) >= FOREST_BATCH:
+            self._send_forest()
+
+    def _send_forest(self) -> None:
+        if not self._forest:
+            return
         rr = self._rr
-        self._rec.set_time(TIMELINE, duration=time)
-        base = f"robots/{self._id}/forest"
-        self._rec.log(f"{base}/best", rr.Scalars(best))
-        self._rec.log(f"{base}/mean", rr.Scalars(mean))
-        self._rec.log(f"{base}/size", rr.Scalars(size))
+        t, *series = np.array(self._forest).T
+        self._forest = []
+        index = [rr.TimeColumn(TIMELINE, duration=t)]
+        for name, values in zip(("best", "mean", "size"), series, strict=True):
+            self._rec.send_columns(f"robots/{self._id}/forest/{name}", indexes=index,
+                                   columns=rr.Scalars.columns(scalars=values))
 
     def event(self, time: float, text: str) -> None:
         self._rec.set_time(TIMELINE, duration=time)
         self._rec.log(f"robots/{self._id}/events", self._rr.TextLog(text))
 
     def close(self) -> None:
+        self._send_poses()
+        self._send_forest()
         self._rec.flush()
 
 
