@@ -87,3 +87,14 @@ def test_a_real_protocol_runs_and_resumes(tmp_path):
     assert again == records
     lines = (tmp_path / "trials.jsonl").read_text().splitlines()
     assert len(lines) == 1 and json.loads(lines[0])["mode"] == "oracle"
+
+
+@pytest.mark.timeout(600)
+def test_the_quick_protocol_completes_and_exchange_is_no_slower_than_solo(tmp_path):
+    """`swarm experiment --quick` (bands, 2 robots, 5 paired trials, real launches): every trial
+    completes, and exchange reaches the goals no later than solo on average."""
+    records = experiment.run(experiment.QUICK, tmp_path, jobs=2, echo=False)
+    assert records and all(r["status"] == "ok" and r["finished"] for r in records)
+    (row,) = report.comparisons(records)
+    assert row["solo"]["trials"] == row["exchange"]["trials"] == experiment.QUICK.trials
+    assert row["exchange"]["mean"] <= row["solo"]["mean"], (row["exchange"], row["solo"])
