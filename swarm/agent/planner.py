@@ -80,9 +80,7 @@ def plan(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> lis
     width = cols + 2
     costs = np.pad(c, 1).ravel().tolist()
     walls = np.pad(~free, 1, constant_values=True).ravel().tolist()
-    straight = [(dr * width + dq, length) for dr, dq, length in _NEIGHBOURS if not (dr and dq)]
-    diagonal_steps = [(dr * width + dq, dr * width, dq, length)
-                      for dr, dq, length in _NEIGHBOURS if dr and dq]
+    steps = [(dr * width + dq, dr * width, dq, length) for dr, dq, length in _NEIGHBOURS]
     source, target = (sr + 1) * width + sc + 1, (gr + 1) * width + gc + 1
     best = [math.inf] * len(costs)
     best[source] = 0.0
@@ -102,18 +100,9 @@ def plan(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> lis
         if g > best[here]:
             continue
         here_cost = costs[here]
-        for offset, length in straight:
+        for offset, down, across, length in steps:
             there = here + offset
-            if walls[there]:
-                continue
-            ng = g + length * 0.5 * (here_cost + costs[there])
-            if ng < best[there]:
-                best[there] = ng
-                parent[there] = here
-                heapq.heappush(frontier, (ng + heuristic[there], ng, there))
-        for offset, down, across, length in diagonal_steps:
-            there = here + offset
-            if walls[there] or walls[here + across] or walls[here + down]:
+            if walls[there] or (down and across and (walls[here + across] or walls[here + down])):
                 continue
             ng = g + length * 0.5 * (here_cost + costs[there])
             if ng < best[there]:
