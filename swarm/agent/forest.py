@@ -950,8 +950,11 @@ class EvolutionaryForest:
         return X[keep].astype(np.float32), y[keep]
 
     def score_tree(self, tree: Tree) -> float | None:
-        """Accuracy of ``tree`` on the recent-sample buffer, over the samples of classes the tree
-        knows (as its vote counts only there); None if there are none to judge it on."""
+        """The fitness ``tree`` would have now had it scored the recent-sample buffer out-of-bag
+        as a member: the moving average F <- a*F' + (1-a)*F from ``fitness_init`` over those
+        samples, oldest first, of the classes the tree knows (as its vote counts only there), so
+        that a few lucky samples do not rank a newcomer above trees proven on many; None if there
+        are none to judge it on."""
         if self._buf_n == 0 or not tree.classes:
             return None if self._buf_n == 0 else 0.0
         cols = [self._fidx.get(f, -1) for f in tree.features]
@@ -968,7 +971,11 @@ class EvolutionaryForest:
         known = np.isin(y, [i for i, n in zip(labels, tree._counts[0]) if i >= 0 and n > 0])
         if not known.any():
             return None
-        return float((mapped[known] == y[known]).mean())
+        oldest_first = (self._buf_pos + np.arange(self._buf_n)) % self._buf_n
+        correct = (mapped == y)[oldest_first][known[oldest_first]]
+        a, m = self.fitness_rate, correct.size
+        weights = a * (1.0 - a) ** np.arange(m - 1, -1, -1)
+        return float(self.fitness_init * (1.0 - a) ** m + weights @ correct)
 
     def adopt(
         self,
@@ -979,7 +986,8 @@ class EvolutionaryForest:
     ) -> bool:
         """Let a tree from elsewhere compete; True if it entered the population.
 
-        It is scored on the recent-sample buffer (all out-of-bag for it). With an empty buffer it
+        It is scored on the recent-sample buffer (all out-of-bag for it) by the fitness rule
+        (:meth:`score_tree`). With an empty buffer it
         gets ``fitness`` (the sender's claim), capped at the population's median. It replaces the
         weakest tree if it scores higher. It then lives like any tree: its reservoir starts with
         ``samples`` (its S_i as :attr:`Member.samples` gives them; empty if None), its counts keep
