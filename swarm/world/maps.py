@@ -35,8 +35,6 @@ from swarm.world.terrain import (
 
 CELL_SIZE = 0.5
 SIZE_M = 40.0
-N_ROBOTS = 8
-GOALS_PER_ROBOT = 3
 
 _T = TYPE_INDEX
 
@@ -246,6 +244,7 @@ south-east (clockwise): wherever a layout puts slow ground, the quarter decides 
 two, patch by patch)."""
 HOME_REGION = (0, 2, 1, 3, 0, 2, 1, 3)
 """The quarter each robot starts in: robots 0 and 1 in opposite corners, 2 and 3 in the others."""
+N_ROBOTS = len(HOME_REGION)
 HOME_GROUND = ("mud", "sand", "marsh", "scrub")
 """The ground of the moat around the starts of each quarter."""
 PAD_RADIUS = 1.5
@@ -256,6 +255,8 @@ CLEAR_RADIUS = 6.0
 its own, and the quarters' slow ground is what other robots learned first."""
 _START_SPOTS = ((14.0, 14.0), (15.0, 6.0))  # |x|, |y| of a quarter's first and second start
 _SIGNS = ((-1, -1), (-1, 1), (1, 1), (1, -1))  # (x, y) signs of the quarters, clockwise from SW
+
+
 def _region(x: np.ndarray, y: np.ndarray, warp: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     """Quarter (0 SW, 1 NW, 2 NE, 3 SE) of each point, with borders bent by ``warp``."""
     east, north = (x + warp[0]) >= 0, (y + warp[1]) >= 0
@@ -313,7 +314,7 @@ def _goals(
     goals: list[list[tuple[float, float]]] = []
     for home in HOME_REGION:
         tour = []
-        for step in (1, 2, 3):
+        for step in range(1, len(_SIGNS)):
             region = inside & away & (quarter == (home + step) % 4) & reachable
             cand = np.argwhere(region & (kp >= 1.0))
             if len(cand) == 0:
@@ -336,7 +337,8 @@ def _heights(types: np.ndarray) -> np.ndarray:
 def _build(
     name: str, description: str, layout: Callable[[np.random.Generator, int], np.ndarray], seed: int
 ) -> Map:
-    """A map from a layout: cleared start strip, rock border, generated starts and goals."""
+    """A map from a layout: its slow ground by quarter, the starts' clearings, a rock border,
+    generated starts and goals."""
     n = int(round(SIZE_M / CELL_SIZE))
     rng = np.random.default_rng(seed)
     types = _themed(rng, layout(rng, n).astype(np.int64))
