@@ -230,11 +230,8 @@ class World:
             [self.model.jnt_qposadr[self.model.joint(n).id] for n in ("wheel_left", "wheel_right")]
         )
         self._body = self.model.body("robot").id
-        boxes = wall_boxes(map.kp)
-        self._wall_box = np.full((self.model.ngeom, 4), -1)
-        for i, box in enumerate(boxes):
-            self._wall_box[self.model.geom(f"wall{i}").id] = box
-        self._is_wall = self._wall_box[:, 0] >= 0
+        self._wall_boxes = {self.model.geom(f"wall{i}").id: tuple(int(v) for v in box)
+                            for i, box in enumerate(wall_boxes(map.kp))}
         self.reset(seed)
 
     # ------------------------------------------------------------------ state
@@ -306,18 +303,21 @@ class World:
         )
 
     def _bump(self) -> tuple[int, int] | None:
-        """The wall cell the robot touches, if it does (at its first such contact)."""
+        """The wall cell the robot touches, if it does (at its first such contact).
+
+        Plain Python over the few contacts of a step: numpy's per-call cost would dominate."""
         n = self.data.ncon
         if n == 0:
             return None
-        geoms = self.data.contact.geom[:n]
-        touching = self._is_wall[geoms]
-        if not touching.any():
-            return None
-        k = int(np.argmax(touching.any(axis=1)))
-        r0, r1, c0, c1 = self._wall_box[geoms[k][np.argmax(touching[k])]].tolist()
-        row, col = self.map.cell_of(self.data.contact.pos[k, :2]).tolist()
-        return (min(max(row, r0), r1 - 1), min(max(col, c0), c1 - 1))
+        contact = self.data.contact
+        boxes = self._wall_boxes
+        for k, pair in enumerate(contact.geom[:n].tolist()):
+            box = boxes.get(pair[0]) or boxes.get(pair[1])
+            if box is not None:
+                r0, r1, c0, c1 = box
+                row, col = self._cell(*contact.pos[k, :2].tolist())
+                return (min(max(row, r0), r1 - 1), min(max(col, c0), c1 - 1))
+        return None
 
     # ------------------------------------------------------------------ stepping
 
