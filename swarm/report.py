@@ -2,7 +2,8 @@
 
 Per map and robot count: mean exploration time with its 95% confidence interval (Student t) for
 each mode; exchange against solo as relative reduction, a one-sided Mann-Whitney U test (is
-exchange faster?), and the share of the solo-to-oracle gap that exchange closes.
+exchange faster?), and the share of the solo-to-oracle gap that exchange closes, with a 95%
+percentile bootstrap interval (the trials of each mode resampled, from a fixed seed).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 
 MODE_ORDER = ("blind", "solo", "exchange", "oracle")
 MODE_COLOUR = {"blind": "#9e9e9e", "solo": "#4c72b0", "exchange": "#dd8452", "oracle": "#55a868"}
+BOOTSTRAP = 10_000
 
 
 def _require():
@@ -68,15 +70,35 @@ def comparisons(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
             if oracle and oracle["times"] and solo["mean"] > oracle["mean"]:
                 row["gap_closed"] = ((solo["mean"] - exchange["mean"])
                                      / (solo["mean"] - oracle["mean"]))
+                row["gap_closed_ci"] = gap_interval(solo["times"], exchange["times"],
+                                                    oracle["times"])
         rows.append(row)
     return rows
+
+
+def gap_interval(solo: list[float], exchange: list[float], oracle: list[float],
+                 seed: int = 0) -> tuple[float, float]:
+    """95% percentile bootstrap interval of the share of the solo-to-oracle gap that exchange
+    closes: each mode's trials resampled with replacement; resamples where solo is no slower
+    than oracle have no gap and count as closing none of it."""
+    rng = np.random.default_rng(seed)
+
+    def means(times: list[float]) -> np.ndarray:
+        x = np.asarray(times, dtype=float)
+        return x[rng.integers(len(x), size=(BOOTSTRAP, len(x)))].mean(axis=1)
+
+    s, e, o = means(solo), means(exchange), means(oracle)
+    gap = s - o
+    share = np.divide(s - e, gap, out=np.zeros(BOOTSTRAP), where=gap > 0)
+    low, high = np.percentile(share, [2.5, 97.5])
+    return float(low), float(high)
 
 
 def table(rows: list[dict[str, Any]]) -> str:
     """The summary as Markdown."""
     modes = [m for m in MODE_ORDER if any(m in r for r in rows)]
     head = ["map", "robots", *[f"{m} (s)" for m in modes], "exchange vs solo",
-            "p (Mann-Whitney U)", "gap to oracle closed", "trials (failed, unfinished)"]
+            "p (Mann-Whitney U)", "gap to oracle closed (95% CI)", "trials (failed, unfinished)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         cells = [r["map"], str(r["robots"])]
@@ -85,7 +107,11 @@ def table(rows: list[dict[str, Any]]) -> str:
             cells.append(f"{v['mean']:.1f} ± {v['ci']:.1f}" if v and v["times"] else "-")
         cells.append(f"{-100 * r['reduction']:+.1f}%" if "reduction" in r else "-")
         cells.append(f"{r['p']:.2g}" if "p" in r else "-")
-        cells.append(f"{100 * r['gap_closed']:.0f}%" if "gap_closed" in r else "-")
+        if "gap_closed" in r:
+            low, high = r["gap_closed_ci"]
+            cells.append(f"{100 * r['gap_closed']:.0f}% ({100 * low:.0f} to {100 * high:.0f}%)")
+        else:
+            cells.append("-")
         cells.append(", ".join(f"{m} {r[m]['trials']} ({r[m]['failed']}, {r[m]['unfinished']})"
                                for m in modes if m in r))
         lines.append("| " + " | ".join(cells) + " |")

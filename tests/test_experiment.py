@@ -67,10 +67,16 @@ def test_statistics_table_and_plots(tmp_path):
     assert row["p"] < 1e-6
     assert row["gap_closed"] == pytest.approx((np.mean(solo) - np.mean(exchange))
                                               / (np.mean(solo) - 100.0))
+    low, high = row["gap_closed_ci"]
+    assert 0.35 < low < row["gap_closed"] < high < 0.65        # se of the share about 0.04
+    assert report.gap_interval(solo, exchange, [100.0]) == (low, high)
+    same = report.gap_interval(solo, solo[::-1], [100.0])
+    assert same[0] < 0 < same[1]
     reversed_p = report.comparisons(synthetic("solo", exchange) + synthetic("exchange", solo))
     assert reversed_p[0]["p"] > 0.99
     text = report.write(records, tmp_path)
     assert "| bands | 2 |" in text and "solo 26 (1, 0)" in text
+    assert f"{100 * row['gap_closed']:.0f}% ({100 * low:.0f} to {100 * high:.0f}%)" in text
     assert (tmp_path / "summary.md").read_text().strip().endswith(text.splitlines()[-1])
     for png in ("times.png", "learning.png"):
         assert (tmp_path / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
