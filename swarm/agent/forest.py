@@ -987,11 +987,11 @@ class EvolutionaryForest:
         """Let a tree from elsewhere compete; True if it entered the population.
 
         It is scored on the recent-sample buffer (all out-of-bag for it) by the fitness rule
-        (:meth:`score_tree`). With an empty buffer it
-        gets ``fitness`` (the sender's claim), capped at the population's median. It replaces the
-        weakest tree if it scores higher. It then lives like any tree: its reservoir starts with
-        ``samples`` (its S_i as :attr:`Member.samples` gives them; empty if None), its counts keep
-        updating, and it mutates, recombines and dies by the same rules.
+        (:meth:`score_tree`). With an empty buffer it gets ``fitness`` (the sender's claim),
+        capped at the population's median. It replaces the weakest tree if it scores higher.
+        It then lives like any tree: its reservoir starts with ``samples`` (its S_i as
+        :attr:`Member.samples` gives them; empty if None), its counts keep updating, and it
+        mutates, recombines and dies by the same rules.
         """
         tree = Tree.from_dict(tree) if isinstance(tree, dict) else tree.copy()
         score = self.score_tree(tree)
