@@ -19,6 +19,10 @@ All six steps of the paper's algorithm, per learned sample (or batch of samples)
    adopted from a robot that never met that ground, or a local one before a peer's arrived, is
    ignorant of it, not evidence against it; then the votes are normalised over classes).
 
+Exchange (:meth:`adopt`): a tree from elsewhere is scored by the same fitness rule on the recent
+samples; if it enters, it brings its own samples and takes each recent sample with chance
+``k / n_trees``, as it would have as a member, so that it also knows this learner's ground.
+
 Features are named. ``learn_one(x: dict, y)`` takes names from the dict keys; a missing feature is
 NaN internally and goes right at every split on it; a new name is added to the forest and to each
 tree's feature subset with probability ``feature_fraction``. Batch methods take arrays whose
@@ -133,7 +137,7 @@ class EvolutionaryForest:
         known by fewer voters (one robot's adopted trees, say) counts in proportion, so that a
         lone tree's guess does not outvote what the whole forest knows (0: count it in full).
     buffer_size
-        Recent samples kept to score adopted trees.
+        Recent samples kept to score adopted trees (and to give them, see :meth:`adopt`).
     feature_names
         Names of the columns of batch arrays (None: "0", "1", ...).
 
@@ -624,17 +628,22 @@ class EvolutionaryForest:
             keys += [base + nd * C for nd in path]
         np.add.at(pk.counts.reshape(-1), keys, 1.0)
 
-    def _count(self, path: list[np.ndarray], inbag: np.ndarray, yi: np.ndarray) -> None:
+    def _count(
+        self, path: list[np.ndarray], inbag: np.ndarray, yi: np.ndarray, trees=None
+    ) -> None:
+        """Count the in-bag samples along their walked paths; the paths' columns are ``trees``
+        (all trees if None)."""
         pk = self._pack
         C = len(self._classes)
-        steps = np.stack(path)  # (D+1, n, P)
+        steps = np.stack(path)  # (D+1, n, len(trees))
         moved = np.ones(steps.shape, dtype=bool)
         moved[1:] = steps[1:] != steps[:-1]
         moved &= inbag[None]
         keys = steps[moved] * C + np.broadcast_to(yi[None, :, None], steps.shape)[moved]
         delta = np.bincount(keys, minlength=pk.counts.size).reshape(pk.counts.shape)
         pk.counts += delta
-        for i in np.flatnonzero(inbag.any(axis=0)):
+        trees = np.arange(self.n_trees) if trees is None else np.asarray(trees)
+        for i in trees[inbag.any(axis=0)]:
             o, n = int(pk.off[i]), self._trees[i]._n
             self._trees[i]._counts[:n] += delta[o : o + n][:, self._tcls[i]]
 
@@ -989,9 +998,10 @@ class EvolutionaryForest:
         It is scored on the recent-sample buffer (all out-of-bag for it) by the fitness rule
         (:meth:`score_tree`). With an empty buffer it gets ``fitness`` (the sender's claim),
         capped at the population's median. It replaces the weakest tree if it scores higher.
-        It then lives like any tree: its reservoir starts with ``samples`` (its S_i as
-        :attr:`Member.samples` gives them; empty if None), its counts keep updating, and it
-        mutates, recombines and dies by the same rules.
+        Its reservoir starts with ``samples`` (its S_i as :attr:`Member.samples` gives them;
+        empty if None), and it takes the recent samples as a member would have: each with chance
+        ``k / n_trees``, into its reservoir and its counts. It then lives like any tree: its
+        counts keep updating, and it mutates, recombines and dies by the same rules.
         """
         tree = Tree.from_dict(tree) if isinstance(tree, dict) else tree.copy()
         score = self.score_tree(tree)
@@ -1012,7 +1022,31 @@ class EvolutionaryForest:
             Xg = np.full((m, len(self._features)), np.nan)
             Xg[:, cols] = X[:m]
             self._fill_reservoir(weakest, Xg, tcls[np.asarray(y[:m], dtype=np.int64)])
+        self._take_recent(weakest)
         return True
+
+    def _take_recent(self, i: int) -> None:
+        """Tree i, just adopted, takes each sample of the recent-sample buffer with chance
+        k / n_trees, as it would have as a member: into its reservoir and its node counts. A tree
+        from a robot that never met this robot's ground would otherwise keep its sender's view of
+        it (the sender's counts) and, being right on the common ground, outvote what this robot
+        learned first."""
+        n = self._buf_n
+        if n == 0:
+            return
+        take = self._rng.random(n) < self.k / self.n_trees
+        if not take.any():
+            return
+        Xg, yi = self._buf_X[:n][take], self._buf_y[:n][take]
+        for c in sorted(set(yi.tolist()) - set(self._tcls[i].tolist())):
+            self._lcls[i, c] = self._trees[i].add_class(self._classes[c])
+            self._tcls[i] = np.append(self._tcls[i], c)
+        self._invalidate(i)
+        node, path = self._walk(Xg, np.array([i]), record=True)
+        rows = np.arange(yi.size)
+        trees = np.full(yi.size, i)
+        self._store(rows, trees, Xg, yi, node[:, 0] - self._pack.off[i])
+        self._count(path, np.ones((yi.size, 1), dtype=bool), yi, trees=[i])
 
     def stats(self) -> list[dict[str, Any]]:
         """Fitness, size, age and origin of every tree."""

@@ -304,15 +304,23 @@ def test_split_cache_matches_a_full_search():
     assert checked > 100
 
 
-def test_adopted_knowledge_adds_to_what_the_receiver_knows():
-    """Robot A has seen classes 0 and 1, robot B classes 0 and 2: after B adopts A's fittest
-    trees it recognises class 1 too, and still recognises its own class 2."""
+def _three_clusters():
+    """draw(classes, n): n points of the given classes, each around its own corner of the unit
+    square (seeded: the same draws every test run)."""
     rng = np.random.default_rng(0)
     centres = np.array([[0.2, 0.2], [0.8, 0.2], [0.2, 0.8]])
 
     def draw(classes, n):
         y = rng.choice(classes, n)
         return centres[y] + 0.07 * rng.standard_normal((n, 2)), y
+
+    return draw
+
+
+def test_adopted_knowledge_adds_to_what_the_receiver_knows():
+    """Robot A has seen classes 0 and 1, robot B classes 0 and 2: after B adopts A's fittest
+    trees it recognises class 1 too, and still recognises its own class 2."""
+    draw = _three_clusters()
 
     a, b = EvolutionaryForest(seed=1), EvolutionaryForest(seed=2)
     for _ in range(10):
@@ -332,12 +340,7 @@ def test_an_adopted_tree_brings_its_samples_and_recombination_spreads_them():
     receiver's ``fittest`` gives them back as they came); when the receiver then meets the ground
     that only the sender knew, the adopted tree is among the fittest and the receiver's own
     children, made from the union of the fittest trees' samples, carry the sender's samples."""
-    rng = np.random.default_rng(0)
-    centres = np.array([[0.2, 0.2], [0.8, 0.2], [0.2, 0.8]])
-
-    def draw(classes, n):
-        y = rng.choice(classes, n)
-        return centres[y] + 0.07 * rng.standard_normal((n, 2)), y
+    draw = _three_clusters()
 
     a = EvolutionaryForest(seed=1, feature_fraction=1.0)
     b = EvolutionaryForest(seed=2, feature_fraction=1.0, recombination_period=10)
@@ -350,8 +353,8 @@ def test_an_adopted_tree_brings_its_samples_and_recombination_spreads_them():
     b._fitness[0] = 0.0  # make room at the bottom for it
     assert b.adopt(sent.tree, origin="a", samples=sent.samples)
     (got,) = [m for m in b.fittest(b.n_trees) if m.origin == "a"]
-    np.testing.assert_array_equal(got.samples[0], x)
-    np.testing.assert_array_equal(got.samples[1], y)
+    np.testing.assert_array_equal(got.samples[0][: len(y)], x)
+    np.testing.assert_array_equal(got.samples[1][: len(y)], y)
 
     sent_rows = {tuple(row) for row in x}
 
@@ -363,6 +366,36 @@ def test_an_adopted_tree_brings_its_samples_and_recombination_spreads_them():
     for _ in range(4):
         b.learn_many(*draw([0, 1], 16))
     assert own_trees_with_sent_samples() >= 1
+
+
+def test_an_adopted_tree_takes_the_receivers_recent_samples_as_a_member():
+    """A tree from a robot that never met class 2 takes about k / n_trees of the receiver's
+    recent samples into its reservoir and counts: it knows class 2 at once, gives it a share on
+    the receiver's class-2 ground, where the sender's tree alone said class 0, and its first
+    grows there split class 2 off."""
+    draw = _three_clusters()
+
+    a = EvolutionaryForest(seed=1, feature_fraction=1.0)
+    b = EvolutionaryForest(seed=2, feature_fraction=1.0, k=10, buffer_size=100)
+    for _ in range(10):
+        a.learn_many(*draw([0, 1], 16))
+        b.learn_many(*draw([0, 2], 16))
+    sent = a.fittest(1)[0]
+    X2, _ = draw([2], 200)
+    assert 2 not in sent.tree.classes
+    assert (sent.tree.predict(X2) == 0).mean() > 0.9
+    b._fitness[0] = 0.0  # make room at the bottom for it
+    assert b.adopt(sent.tree, origin="a", samples=sent.samples)
+    (got,) = [m for m in b.fittest(b.n_trees) if m.origin == "a"]
+    taken = len(got.samples[1]) - len(sent.samples[1])
+    assert 35 <= taken <= 65  # about k / n_trees = 1/2 of the 100 buffered samples
+    assert 2 in got.tree.classes
+    two = got.tree.classes.index(2)
+    assert got.tree.counts[0, two] > 10
+    assert got.tree.predict_proba(X2)[:, two].mean() > 0.2
+    b.learn_many(*draw([0, 2], 16))
+    (got,) = [m for m in b.fittest(b.n_trees) if m.origin == "a"]
+    assert (got.tree.predict(X2) == 2).mean() > 0.9
 
 
 def test_a_class_few_voters_know_counts_in_proportion_under_a_quorum():
