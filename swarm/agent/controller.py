@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 WINDOW = 16     # waypoints ahead searched for the nearest segment (paths are many cells long)
+TURN_SHARE = 0.6  # wheel speed of a turn on the spot, as a share of the maximum
 
 
 @dataclass
@@ -56,7 +57,7 @@ class PathFollower:
         v = self.max_wheel_speed
         self._turning = abs(alpha) > (self.turn_done if self._turning else self.turn_in_place)
         if self._turning:
-            turn = math.copysign(0.6 * v, alpha)
+            turn = math.copysign(TURN_SHARE * v, alpha)
             return -turn, turn
         distance = max(math.hypot(tx - x, ty - y), 1e-6)
         curvature = 2.0 * math.sin(alpha) / distance
@@ -64,6 +65,13 @@ class PathFollower:
         right = v * (1.0 + 0.5 * curvature * self.wheel_base)
         scale = max(abs(left), abs(right)) / v
         return left / scale, right / scale
+
+    def turn_distance(self, x: float, y: float, yaw: float, tx: float, ty: float) -> float:
+        """How far (m) the robot drives at full speed in the time it takes to turn on the spot
+        from ``yaw`` to face (tx, ty), on ground that does not slow it."""
+        heading = math.atan2(ty - y, tx - x)
+        turn = abs((heading - yaw + math.pi) % (2 * math.pi) - math.pi)
+        return turn * self.wheel_base / (2.0 * TURN_SHARE)
 
     def _advance(self, x: float, y: float) -> None:
         """Move the index to the nearest segment ahead (never back), within ``WINDOW`` points."""

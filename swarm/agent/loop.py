@@ -315,9 +315,10 @@ class Agent:
 
     def _replan(self, obs, goal: int, force: bool) -> None:
         """Plan to the goal on the current costs. Unless ``force``d (a new goal, stuck, off the
-        path), keep the current path while it is passable and the new one is not ``SWITCH_GAIN``
-        cheaper: a belief that shifts a little at every learned sample or adopted tree would
-        otherwise swap between near-equal routes and leave the robot dithering between them."""
+        path), keep the current path while it is passable and the new one, with the time to turn
+        onto it, is not ``SWITCH_GAIN`` cheaper: a belief that shifts a little at every learned
+        sample or adopted tree would otherwise swap between near-equal routes and leave the robot
+        dithering between them, and on slow ground each turn on the spot is slow too."""
         if goal >= len(self.goals):
             return
         start = tuple(int(v) for v in obs.cell)
@@ -337,7 +338,9 @@ class Agent:
             near = int(np.argmin([max(abs(r - start[0]), abs(c - start[1]))
                                   for r, c in self._path]))
             kept = [start] + self._path[near:]
-            if path_cost(attempt, kept) * (1.0 - SWITCH_GAIN) <= path_cost(attempt, cells):
+            keep = path_cost(attempt, kept) + self._turn_cost(obs, kept, attempt)
+            if keep * (1.0 - SWITCH_GAIN) <= path_cost(attempt, cells) + self._turn_cost(
+                    obs, cells, attempt):
                 return
         self.record.replans += 1
         self._path = cells
@@ -346,6 +349,18 @@ class Agent:
         waypoints = np.vstack([[obs.x, obs.y], centres[1:-1], [self.goals[goal]]])
         self._follower.set_path([tuple(p) for p in waypoints])
         self.telemetry.path(obs.time, waypoints)
+
+    def _turn_cost(self, obs, cells: list[tuple[int, int]], costs: np.ndarray) -> float:
+        """The time to turn on the spot toward ``cells`` (their third cell), in the units of
+        :func:`path_cost`, at the believed cost of the cell the robot is in."""
+        if len(cells) < 2:
+            return 0.0
+        r, c = cells[min(2, len(cells) - 1)]
+        tx, ty = self.map.cell_center(np.array(r), np.array(c))
+        here = costs[tuple(int(v) for v in obs.cell)]
+        slowness = float(here) if np.isfinite(here) else 1.0
+        metres = self._follower.turn_distance(obs.x, obs.y, obs.yaw, float(tx), float(ty))
+        return metres / self.map.cell_size * slowness
 
     # -- sharing --------------------------------------------------------------------------
 

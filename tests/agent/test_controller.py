@@ -42,6 +42,25 @@ def test_turning_in_place_has_hysteresis():
     assert left > 0 and right > 0
 
 
+def test_turn_distance_is_what_a_turn_on_the_spot_costs():
+    """turn_distance: how far the robot would have driven at full speed in the time the turn
+    takes; the ideal robot turning on the spot until it is within turn_done of the path needs
+    that share of it."""
+    f = PathFollower(wheel_base=0.4, max_wheel_speed=1.0)
+    f.set_path([(0, 0), (-5, 0)])
+    assert f.turn_distance(0.0, 0.0, 0.0, 5.0, 0.0) == 0.0
+    whole = f.turn_distance(0.0, 0.0, 0.0, -5.0, 0.0)
+    assert whole == pytest.approx(math.pi * 0.4 / 1.2)
+    yaw, t, dt = 0.0, 0.0, 0.001
+    while True:
+        left, right = f.command(0.0, 0.0, yaw)
+        if left != -right:
+            break
+        yaw, t = yaw + (right - left) / f.wheel_base * dt, t + dt
+    spot = whole * (math.pi - f.turn_done) / math.pi / f.max_wheel_speed
+    assert t == pytest.approx(spot, rel=0.01)
+
+
 def test_off_path_is_the_distance_to_the_path_ahead():
     f = PathFollower(wheel_base=0.4, max_wheel_speed=1.0)
     f.set_path([(0, 0), (10, 0)])
