@@ -521,10 +521,7 @@ class EvolutionaryForest:
         missing = inbag & (self._lcls[:, yi].T < 0)  # (n, P): a class new to an in-bag tree
         if missing.any():
             for i in np.flatnonzero(missing.any(axis=0)):
-                for c in sorted(set(yi[missing[:, i]].tolist())):
-                    self._lcls[i, c] = self._trees[i].add_class(self._classes[c])
-                    self._tcls[i] = np.append(self._tcls[i], c)
-                self._invalidate(int(i))
+                self._give_classes(int(i), set(yi[missing[:, i]].tolist()))
         trees, rows = np.nonzero(inbag.T)  # (tree, row) pairs grouped by tree
         self._store(rows, trees, Xg, yi, node[rows, trees] - self._pack.off[trees])
         if small:
@@ -661,6 +658,13 @@ class EvolutionaryForest:
     def _budget(self, fitness: float) -> int:
         b = max(1, int(self.max_nodes * max(fitness, 0.0)))
         return b if b % 2 else b - 1
+
+    def _give_classes(self, i: int, classes: set[int]) -> None:
+        """Tree i learns of the forest's ``classes`` (indices) it lacked; its cached splits go."""
+        for c in sorted(classes):
+            self._lcls[i, c] = self._trees[i].add_class(self._classes[c])
+            self._tcls[i] = np.append(self._tcls[i], c)
+        self._invalidate(i)
 
     # ------------------------------------------------------ split-search cache
     def _invalidate(self, i: int) -> None:
@@ -1038,10 +1042,7 @@ class EvolutionaryForest:
         if not take.any():
             return
         Xg, yi = self._buf_X[:n][take], self._buf_y[:n][take]
-        for c in sorted(set(yi.tolist()) - set(self._tcls[i].tolist())):
-            self._lcls[i, c] = self._trees[i].add_class(self._classes[c])
-            self._tcls[i] = np.append(self._tcls[i], c)
-        self._invalidate(i)
+        self._give_classes(i, set(yi.tolist()) - set(self._tcls[i].tolist()))
         node, path = self._walk(Xg, np.array([i]), record=True)
         rows = np.arange(yi.size)
         trees = np.full(yi.size, i)

@@ -339,8 +339,8 @@ class Agent:
                                   for r, c in self._path]))
             kept = [start] + self._path[near:]
             keep = path_cost(attempt, kept) + self._turn_cost(obs, kept, attempt)
-            if keep * (1.0 - SWITCH_GAIN) <= path_cost(attempt, cells) + self._turn_cost(
-                    obs, cells, attempt):
+            switch = path_cost(attempt, cells) + self._turn_cost(obs, cells, attempt)
+            if keep * (1.0 - SWITCH_GAIN) <= switch:
                 return
         self.record.replans += 1
         self._path = cells
