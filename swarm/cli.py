@@ -78,6 +78,8 @@ def _run_options() -> argparse.ArgumentParser:
     common.add_argument("--mode", help="blind, solo, exchange or oracle")
     common.add_argument("--seed", type=int, help="seed of the run (robots derive their own)")
     common.add_argument("--time-limit", type=float, help="sim seconds before a robot gives up")
+    common.add_argument("--pace", type=float, help="sim seconds per wall second at most "
+                        "(e.g. 1 for real time; default: as fast as the machine runs)")
     common.add_argument("--quiet", action="store_true", help="no progress output")
     return common
 
@@ -90,7 +92,7 @@ def _sections(args: argparse.Namespace) -> dict:
         sections = config.load(args.config)
         sections["agent"] = sections["agent"].replace(
             map=args.map, mode=args.mode, seed=args.seed, time_limit=args.time_limit,
-            robot=getattr(args, "robot", None))
+            pace=getattr(args, "pace", None), robot=getattr(args, "robot", None))
         launch = {k: getattr(args, k, None) for k in ("robots", "swarm_id", "out", "rerun")}
         sections["launch"] = sections["launch"].replace(**launch)
     except config.ConfigError as exc:
@@ -213,7 +215,8 @@ def _run_launch(args: argparse.Namespace) -> int:
     sections = _sections(args)
     cfg, run = sections["agent"], sections["launch"]
     agent_args = {"map": cfg.map, "mode": cfg.mode, "seed": cfg.seed,
-                  "time_limit": cfg.time_limit, "config": args.config, "resume": args.resume,
+                  "time_limit": cfg.time_limit, "pace": cfg.pace or None,
+                  "config": args.config, "resume": args.resume,
                   "recording_id": f"{run.swarm_id}-{cfg.seed}"}
     if not args.quiet:
         print(f"launching {run.robots} robots on {cfg.map} in {cfg.mode} mode, seed {cfg.seed}; "

@@ -126,6 +126,7 @@ class AgentConfig(_Section):
     lag_bound: float = 1.0             # never run more sim seconds ahead of the slowest live peer
     checkpoint_period: float = 5.0     # sim seconds between forest checkpoints
     telemetry_period: float = 0.5      # sim seconds between rerun logs
+    pace: float = 0.0                  # sim s per wall s at most (0: as fast as it can)
     forest: dict[str, Any] = field(default_factory=dict)   # EvolutionaryForest hyperparameters
 
     def forest_params(self) -> dict[str, Any]:
@@ -134,6 +135,9 @@ class AgentConfig(_Section):
 
     def check(self) -> None:
         super().check()
+        if not (math.isfinite(self.pace) and self.pace >= 0):
+            raise ConfigError(f"agent.pace: must be 0 (unpaced) or a positive number, "
+                              f"got {self.pace!r}")
         if not 0 <= self.robot < 8:
             raise ConfigError(f"agent.robot: must be 0..7, got {self.robot}")
 

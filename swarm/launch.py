@@ -121,9 +121,11 @@ def _read_progress(agent: AgentProcess) -> None:
     for line in agent.proc.stdout:
         agent.log.append(line)
         try:
-            agent.last = json.loads(line)
+            item = json.loads(line)
         except ValueError:
             continue
+        if isinstance(item, dict) and "goals" in item:   # not a membership line
+            agent.last = item
 
 
 def _record(out: Path, agent: AgentProcess) -> dict[str, Any]:

@@ -149,3 +149,19 @@ def test_an_exchange_run_repeats_exactly_with_its_seed_even_under_load(tmp_path,
                          for r, rec in run.records().items()})
     assert outcomes[0] == outcomes[1]
     assert all(o[3] > 0 for o in outcomes[0].values())      # and trees did cross
+
+
+def test_a_paced_run_takes_its_wall_time_and_gives_the_same_results(tmp_path, launches):
+    outcomes = []
+    for pace in (None, 5.0):
+        args = ["-n", "2", "--map", "bands", "--mode", "exchange", "--seed", "2",
+                "--time-limit", "10"] + (["--pace", str(pace)] if pace else [])
+        run = launches(tmp_path / f"pace{pace}", *args)
+        code, _, err = run.wait()
+        assert code == 0, err
+        records = run.records()
+        if pace:
+            assert all(r["wall_time"] >= 10.0 / pace for r in records.values())
+        outcomes.append({i: (r["distance"], r["samples"], r["accuracy"])
+                         for i, r in records.items()})
+    assert outcomes[0] == outcomes[1]

@@ -73,6 +73,7 @@ class Record:
     trees_rejected: int = 0
     adoptions: list[tuple[float, float]] = field(default_factory=list)  # (sim t, unix time)
     max_lag: float = 0.0
+    peers: dict[str, dict[str, Any]] = field(default_factory=dict)  # per peer: see Agent._peer
     peer_waits: int = 0
     accuracy: list[tuple[float, float]] = field(default_factory=list)
     network: dict[str, int] = field(default_factory=dict)
@@ -130,6 +131,7 @@ class Agent:
         self._path: list[tuple[int, int]] = []      # the cells of the path being followed
         self._seen_trees: set[str] = set()
         self._pending: list[dict[str, Any]] = []
+        self._members: set[str] = set()
         self._stop = False
 
     # -- the loop ---------------------------------------------------------------------------
@@ -159,6 +161,7 @@ class Agent:
         last_xy = (obs.x, obs.y)
         self._refresh_belief(obs.time)
         self._replan(obs, goal, force=True)
+        paced_from = wallclock.monotonic()
         while goal < len(self.goals) and obs.time < cfg.time_limit and not self._stop:
             if self.gossip is not None and obs.time >= next_clock:
                 self.gossip.publish_clock(obs.time)
@@ -166,6 +169,8 @@ class Agent:
             self._keep_in_step(obs.time)
             obs = self.world.step(command)
             t = obs.time
+            if cfg.pace > 0:
+                wallclock.sleep(max(0.0, paced_from + t / cfg.pace - wallclock.monotonic()))
             self.record.sim_time = t
             self.record.distance += math.hypot(obs.x - last_xy[0], obs.y - last_xy[1])
             last_xy = (obs.x, obs.y)
@@ -397,8 +402,17 @@ class Agent:
             self.gossip.publish_trees(offers, t)
             self.record.trees_sent += len(offers)
 
+    def _peer(self, peer: str) -> dict[str, Any]:
+        """What this robot saw of one peer: the sim times it joined and left (as seen here), the
+        trees taken from it and adopted, and the sim time of its latest offer taken."""
+        return self.record.peers.setdefault(peer, {"joined": [], "left": [], "received": 0,
+                                                   "adopted": 0, "last_offer": None})
+
     def _adopt(self, offer: dict[str, Any], t: float) -> None:
         self.record.trees_received += 1
+        peer = self._peer(str(offer.get("sender")))
+        peer["received"] += 1
+        peer["last_offer"] = round(float(offer.get("sim_time", 0.0)), 3)
         if not self.learns or offer.get("origin") == self.id:
             return
         try:
@@ -415,6 +429,7 @@ class Agent:
         if self.forest.adopt(tree, origin=str(offer.get("origin") or offer.get("sender")),
                              samples=None if samples is None else (samples["x"], samples["y"])):
             self.record.trees_adopted += 1
+            peer["adopted"] += 1
             self.record.adoptions.append((round(t, 3), round(wallclock.time(), 3)))
             self.telemetry.event(t, f"adopted a tree from {offer.get('origin')}")
 
@@ -441,9 +456,14 @@ class Agent:
         next_tick = wallclock.monotonic() + RETICK_WALL
         while True:
             clocks = self.gossip.peer_clocks()
-            live = [clocks.get(p, 0.0) for p in self.gossip.peers()]
-            if live:
-                self.record.max_lag = max(self.record.max_lag, t - min(live))
+            members = self.gossip.peers()
+            if members != self._members:
+                self._membership_changed(members, t)
+            # a member not heard yet (just joined or back) holds this one back, but has no lag
+            live = [clocks.get(p, 0.0) for p in members]
+            heard = [clocks[p] for p in members if p in clocks]
+            if heard:
+                self.record.max_lag = max(self.record.max_lag, t - min(heard))
             if ready(live) or self._stop:
                 return
             now = wallclock.monotonic()
@@ -455,6 +475,17 @@ class Agent:
                 self.gossip.publish_clock(t)
                 next_tick = now + RETICK_WALL
             wallclock.sleep(0.0005)
+
+    def _membership_changed(self, members: set[str], t: float) -> None:
+        """Note who joined and who left, in the record and as a progress line."""
+        for change, peers in (("joined", members - self._members),
+                              ("left", self._members - members)):
+            for peer in sorted(peers):
+                self._peer(peer)[change].append(round(t, 3))
+                self.telemetry.event(t, f"{peer} {change}")
+                self.progress({"robot": self.cfg.robot, "t": round(t, 2), "peer": peer,
+                               "event": change})
+        self._members = set(members)
 
     # -- persistence, telemetry -----------------------------------------------------------
 

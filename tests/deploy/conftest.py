@@ -147,6 +147,18 @@ class Testbed:
                 lines.append(item)
         return lines
 
+    def wait_membership(self, robot: int, event: str, peer: str, timeout: float,
+                        after: float = -1.0) -> float:
+        """The sim time at which ``robot`` saw ``peer`` join or leave (``event``), after sim
+        time ``after``: the agent's own view, from its log."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for line in self.progress(robot):
+                if line.get("event") == event and line.get("peer") == peer and line["t"] > after:
+                    return line["t"]
+            time.sleep(0.05)
+        raise AssertionError(f"robot{robot} did not see {peer} {event} in {timeout} s")
+
     def wait_sim_time(self, robot: int, t: float, timeout: float) -> float:
         end = time.monotonic() + timeout
         while time.monotonic() < end:

@@ -89,28 +89,36 @@ def test_strangers_cannot_reach_the_swarm(testbed):
 
 @pytest.mark.timeout(120)
 def test_partition_the_cut_agent_carries_on_and_catches_up(testbed):
-    testbed.up(agents=2, map="corridor", seed=2, time_limit=300)
+    """Paced at 10 sim s per wall s, so that the network's wall-time delays (a lease, a reconnect)
+    fit well inside the run; every check is on the agents' own sim-time records."""
+    testbed.up(agents=2, map="corridor", seed=2, time_limit=300, agent_args="--pace 10")
     watcher = testbed.python(0, "observer.py", testbed.client_config, "lab")
     watcher.wait_for("joined", 20, agent="robot1")
-    testbed.wait_sim_time(1, 30.0, 30)
+    testbed.wait_sim_time(1, 10.0, 30)
     cut = testbed.link(2, up=False)                   # robot1's host loses its link
     left = watcher.wait_for("left", 10, after=cut, agent="robot1")["t"]
-    sim_at_cut = {i: testbed.progress(i)[-1]["t"] for i in (0, 1)}
+    left_at = {0: testbed.wait_membership(0, "left", "robot1", 20),
+               1: testbed.wait_membership(1, "left", "robot0", 20)}
     for i in (0, 1):  # both carry on alone, neither waits for the other's clock
-        testbed.wait_sim_time(i, sim_at_cut[i] + 30, 20)
+        testbed.wait_sim_time(i, left_at[i] + 20, 20)
     heal = testbed.link(2, up=True)
     rejoined = watcher.wait_for("joined", 15, after=heal, agent="robot1")["t"]
+    back_at = {0: testbed.wait_membership(0, "joined", "robot1", 20, after=left_at[0]),
+               1: testbed.wait_membership(1, "joined", "robot0", 20, after=left_at[1])}
     testbed.wait(90)
     records = testbed.records()
     for r in records.values():
         assert r["status"] in ENDED and r["peer_waits"] == 0, r
-    after_heal = [a for a in records[1]["adoptions"] if a[1] > heal]
+    seen = records[1]["peers"]["robot0"]
     figures(link_down_to_left=round(left - cut, 2), heal_to_rejoin=round(rejoined - heal, 2),
-            heal_to_first_adoption=round(after_heal[0][1] - heal, 2) if after_heal else None,
-            sim_at_cut=sim_at_cut, adoptions_robot1=records[1]["adoptions"],
-            wall=round(time.time() - cut, 1))
+            left_at=left_at, back_at=back_at, robot1_saw_robot0=seen,
+            adoptions_robot1=[a[0] for a in records[1]["adoptions"]],
+            goal_times={i: r["goal_times"] for i, r in records.items()})
     assert left - cut < 5.0, "membership 'left' should follow a cut within a few seconds"
-    assert after_heal, f"robot1 adopted nothing after the heal: {records[1]['adoptions']}"
+    assert seen["left"] == [left_at[1]] and seen["joined"][-1] == back_at[1]
+    # after the heal robot1 took in trees that robot0 grew while it was cut off
+    assert seen["last_offer"] > left_at[0], seen
+    assert any(t > back_at[1] for t, _ in records[1]["adoptions"]), records[1]["adoptions"]
 
 
 @pytest.mark.timeout(60)
