@@ -30,18 +30,14 @@ column ``j`` is the feature ``feature_names[j]`` (``str(j)`` when ``feature_name
 tree learned by one forest works in any other forest fed the same columns. ``classes_`` lists the
 labels in order of first appearance: the columns of ``predict_proba_many``.
 
-Reservoirs are "biased": once full, a new sample replaces a random one, so a reservoir holds the
-tree's recent samples (exponentially fading) and the forest follows drift. Memory is
-O(n_trees * reservoir_size * n_features + n_trees * max_nodes * n_classes), whatever the length of
-the stream.
+Memory is O(n_trees * reservoir_size * n_features + n_trees * max_nodes * n_classes), whatever
+the length of the stream.
 
-Speed without changing what is learned: the forest keeps the leaf every reservoir sample reaches
-and each leaf's best split; a grow re-searches only the leaves whose samples changed since (a
-sample arrived or was evicted, the leaf is new, the tree gained a feature or class) and finds the
-split a full search would. The trees due to grow at one step are searched in one vectorized pass.
-A few rows (``learn_one``, the agent's small batches, ``predict_one``) walk the trees in Python
-over list mirrors of the packed arrays, which costs less than numpy's per-call overhead; many rows
-(the agent's belief over every cell) walk each tree node by node with boolean masks of the rows.
+The rooms: this module is the algorithm; :mod:`swarm.agent.reservoir` holds the samples (biased
+reservoirs that follow drift, and the recent samples), :mod:`swarm.agent.packed` the packed
+inference (every tree walked at once), :mod:`swarm.agent.splitcache` the split cache that makes
+directed mutation cheap, :mod:`swarm.agent.builder` grows and prunes a tree, and
+:mod:`swarm.agent.tree` stores one.
 """
 
 from __future__ import annotations
@@ -54,15 +50,16 @@ from typing import Any
 
 import numpy as np
 
-from swarm.agent.tree import Tree, check_label, check_matrix, encode_labels, split_search
+from swarm.agent.builder import TreeBuilder
+from swarm.agent.inputs import check_label, check_matrix, encode_labels
+from swarm.agent.packed import PY_WALK, PackedForest
+from swarm.agent.reservoir import RecentSamples, Reservoirs
+from swarm.agent.splitcache import SplitCache, TreeSlot
+from swarm.agent.tree import Tree
 
 __all__ = ["EvolutionaryForest", "Member"]
 
 _CHUNK = 64  # rows of a batch learned together (OOB scores use the trees as of its start)
-_PY_WALK = 64  # (rows x trees) at most for which a Python walk beats the vectorized one
-_FEW_PAIRS = 16  # (row, tree) pairs at most that are stored by a Python loop
-_MASK_ROWS = 1024  # rows from which a walk node by node with row masks beats the level walk
-_MASK_CHUNK = 1 << 15  # rows walked together by masks (bounds their memory)
 
 
 @dataclass
@@ -76,27 +73,6 @@ class Member:
     samples: tuple[np.ndarray, np.ndarray] | None = None
     """Its reservoir S_i: looks (n, len(tree.features)) in the tree's feature order and labels as
     indices into ``tree.classes`` (complete rows of the classes the tree knows only)."""
-
-
-class _Pack:
-    """All trees' nodes in fixed segments of flat arrays, for a vectorized walk of every tree."""
-
-    def __init__(self, n_trees: int, seg: int, n_classes: int):
-        size = n_trees * seg
-        self.seg = seg
-        self.off = np.arange(n_trees, dtype=np.int64) * seg
-        self.f = np.zeros(size, dtype=np.int64)
-        self.t = np.full(size, np.inf)
-        self.l = np.arange(size, dtype=np.int64)
-        self.r = np.arange(size, dtype=np.int64)
-        self.leaf = np.ones(size, dtype=bool)
-        self.counts = np.zeros((size, n_classes))
-        self.depth = np.zeros(n_trees, dtype=np.int64)
-        # the same nodes as Python lists (feature -1 at a leaf) for a walk of a few rows
-        self.pf = [-1] * size
-        self.pt = [0.0] * size
-        self.pl = list(range(size))
-        self.pr = list(range(size))
 
 
 class EvolutionaryForest:
@@ -197,36 +173,30 @@ class EvolutionaryForest:
         self.class_quorum = class_quorum
         self.buffer_size = buffer_size
         self.feature_names = None if feature_names is None else [str(f) for f in feature_names]
+        self._init_population()
 
-        self._rng = np.random.default_rng(seed)
+    def _init_population(self) -> None:
+        """1. The population: empty trees of fitness ``fitness_init``, no features or classes."""
+        P = self.n_trees
+        self._rng = np.random.default_rng(self.seed)
         self._features: list[str] = []
         self._fidx: dict[str, int] = {}
         self._classes: list[Any] = []
         self._cidx: dict[Any, int] = {}
-        P, R = n_trees, reservoir_size
         self._trees = [Tree([], []) for _ in range(P)]
-        self._fitness = np.full(P, float(fitness_init))
+        self._fitness = np.full(P, float(self.fitness_init))
         self._origin = ["self"] * P
         self._age = np.zeros(P, dtype=np.int64)
         self._since_mut = np.zeros(P, dtype=np.int64)
-        self._res_X = np.zeros((P, R, 0))
-        self._res_y = np.zeros((P, R), dtype=np.int64)
-        self._res_n = np.zeros(P, dtype=np.int64)
-        self._buf_X = np.zeros((buffer_size, 0))
-        self._buf_y = np.zeros(buffer_size, dtype=np.int64)
-        self._buf_n = 0
-        self._buf_pos = 0
         self._n_seen = 0
         self._tcols: list[np.ndarray] = [np.zeros(0, np.int64) for _ in range(P)]
         self._tcls: list[np.ndarray] = [np.zeros(0, np.int64) for _ in range(P)]
         self._lcls = np.zeros((P, 0), dtype=np.int64)  # class c's column in tree i (-1: none)
-        self._pack = _Pack(P, max(max_nodes, 1) + 2, 0)
-        # split-search cache: the tree-local leaf of every reservoir sample, each leaf's best
-        # split (gain * samples) and the leaves whose samples changed since it was computed
-        self._res_leaf = np.zeros((P, R), dtype=np.int64)
-        self._best: list[dict[int, tuple]] = [{} for _ in range(P)]
-        self._dirty: list[set[int]] = [{0} for _ in range(P)]
-        self._cache_ver = [-1] * P
+        self._res = Reservoirs(P, self.reservoir_size, self._rng)
+        self._recent = RecentSamples(self.buffer_size)
+        self._pack = PackedForest(P, max(self.max_nodes, 1) + 2, 0)
+        self._builder = TreeBuilder(self.max_depth, self.min_samples_leaf, 0.0)
+        self._cache = SplitCache(P, self._res, self._builder)
 
     # ------------------------------------------------------------ parameters
     def get_params(self) -> dict[str, Any]:
@@ -261,12 +231,9 @@ class EvolutionaryForest:
                 if take[i] or not tree.features:
                     tree.add_feature(name)
                     self._tcols[i] = np.append(self._tcols[i], self._fidx[name])
-                    self._invalidate(i)
-        pad = len(new)
-        self._res_X = np.concatenate(
-            [self._res_X, np.full(self._res_X.shape[:2] + (pad,), np.nan)], axis=2
-        )
-        self._buf_X = np.concatenate([self._buf_X, np.full((self.buffer_size, pad), np.nan)], 1)
+                    self._cache.invalidate(i, tree)
+        self._res.add_features(len(new))
+        self._recent.add_features(len(new))
 
     def _add_classes(self, labels: Sequence[Any]) -> None:
         new = [c for c in labels if c not in self._cidx]
@@ -274,10 +241,16 @@ class EvolutionaryForest:
             self._cidx[c] = len(self._classes)
             self._classes.append(c)
         if new:
-            pk = self._pack
-            pk.counts = np.concatenate([pk.counts, np.zeros((pk.counts.shape[0], len(new)))], 1)
+            self._pack.add_classes(len(new))
             pad = np.full((self.n_trees, len(new)), -1, dtype=np.int64)
             self._lcls = np.concatenate([self._lcls, pad], 1)
+
+    def _give_classes(self, i: int, classes: set[int]) -> None:
+        """Tree i learns of the forest's ``classes`` (indices) it lacked; its cached splits go."""
+        for c in sorted(classes):
+            self._lcls[i, c] = self._trees[i].add_class(self._classes[c])
+            self._tcls[i] = np.append(self._tcls[i], c)
+        self._cache.invalidate(i, self._trees[i])
 
     def _encode_y(self, y: Any, n: int) -> np.ndarray:
         if isinstance(y, np.ndarray) and y.ndim != 1:
@@ -290,7 +263,7 @@ class EvolutionaryForest:
         return yi
 
     def _columns(self, X: Any) -> tuple[np.ndarray, list[str]]:
-        """A batch as a float array over the forest's feature order (NaN for absent columns)."""
+        """A batch as a float array with the names of its columns."""
         X = check_matrix(X)
         names = self.feature_names
         if names is None:
@@ -300,6 +273,7 @@ class EvolutionaryForest:
         return X, names
 
     def _to_global(self, X: np.ndarray, names: list[str], learn: bool) -> np.ndarray:
+        """A batch over the forest's feature order (NaN for absent columns)."""
         if learn:
             self._add_features(names)
         G = len(self._features)
@@ -334,116 +308,23 @@ class EvolutionaryForest:
 
     # ------------------------------------------------------------- the pack
     def _refresh(self, i: int) -> None:
-        """Copy tree i into its segment of the pack."""
-        tree, pk = self._trees[i], self._pack
-        if tree._n > pk.seg:
-            tree._compact()
-        if tree._n > pk.seg:
-            self._rebuild_pack(max(tree._n, pk.seg * 2))
-            return
-        o, n, s = int(pk.off[i]), tree._n, pk.seg
-        local = np.arange(s, dtype=np.int64)
-        feat = tree._feature[:n]
-        internal = feat >= 0
-        f = np.zeros(s, dtype=np.int64)
-        t = np.full(s, np.inf)
-        lft = local.copy()
-        rgt = local.copy()
-        if internal.any():
-            f[:n][internal] = self._tcols[i][feat[internal]]
-            t[:n][internal] = tree._threshold[:n][internal]
-            lft[:n][internal] = tree._left[:n][internal]
-            rgt[:n][internal] = tree._right[:n][internal]
-        pk.f[o : o + s] = f
-        pk.t[o : o + s] = t
-        pk.l[o : o + s] = lft + o
-        pk.r[o : o + s] = rgt + o
-        pk.leaf[o : o + s] = True
-        pk.leaf[o : o + n][internal] = False
-        pk.counts[o : o + s] = 0.0
-        if len(tree.classes):
-            pk.counts[o : o + n, self._tcls[i]] = tree._counts[:n]
-        pk.depth[i] = int(tree._depth[:n].max())
-        pk.pf[o : o + s] = np.where(pk.leaf[o : o + s], -1, f).tolist()
-        pk.pt[o : o + s] = t.tolist()
-        pk.pl[o : o + s] = (lft + o).tolist()
-        pk.pr[o : o + s] = (rgt + o).tolist()
+        """Copy tree i into the packed inference (a bigger pack if it no longer fits)."""
+        tree = self._trees[i]
+        if self._pack.make_room(tree):
+            self._pack.load(i, tree, self._tcols[i], self._tcls[i])
+        else:
+            self._rebuild_pack(max(tree.size, self._pack.seg * 2))
 
     def _rebuild_pack(self, seg: int | None = None) -> None:
-        seg = max(seg or 0, max(t._n for t in self._trees), self.max_nodes + 2)
-        self._pack = _Pack(self.n_trees, seg, len(self._classes))
+        seg = max(seg or 0, max(t.size for t in self._trees), self.max_nodes + 2)
+        self._pack = PackedForest(self.n_trees, seg, len(self._classes))
         for i in range(self.n_trees):
             self._refresh(i)
 
-    def _walk(self, Xg: np.ndarray, trees: np.ndarray, record: bool = False):
-        """Packed node each row reaches in each of ``trees`` (and the path when ``record``)."""
-        pk = self._pack
-        node = np.repeat(pk.off[trees][None, :], Xg.shape[0], axis=0)
-        rows = np.arange(Xg.shape[0])[:, None]
-        path = [node] if record else None
-        if Xg.shape[1] == 0:
-            return node, path
-        if not record:
-            if Xg.shape[0] >= _MASK_ROWS:
-                blocks = range(0, Xg.shape[0], _MASK_CHUNK)
-                walks = [self._walk_masks(Xg[b : b + _MASK_CHUNK], trees) for b in blocks]
-                return np.vstack(walks), None
-            return self._walk_active(Xg, node), None
-        for _ in range(int(pk.depth[trees].max())):
-            if pk.leaf[node].all():
-                break
-            go_left = Xg[rows, pk.f[node]] <= pk.t[node]
-            node = np.where(go_left, pk.l[node], pk.r[node])
-            if record:
-                path.append(node)
-        return node, path
-
-    def _walk_active(self, Xg: np.ndarray, start: np.ndarray) -> np.ndarray:
-        """:meth:`_walk` without the path, moving on only the (row, tree) pairs not yet at a leaf:
-        most reach theirs well before the deepest one does."""
-        pk = self._pack
-        node = start.ravel().copy()
-        n_features = Xg.shape[1]
-        base = np.repeat(np.arange(Xg.shape[0]) * n_features, start.shape[1])
-        flat = Xg.ravel()
-        active = np.flatnonzero(~pk.leaf[node])
-        while active.size:
-            at = node[active]
-            nxt = np.where(flat[base[active] + pk.f[at]] <= pk.t[at], pk.l[at], pk.r[at])
-            node[active] = nxt
-            active = active[~pk.leaf[nxt]]
-        return node.reshape(start.shape)
-
-    def _walk_masks(self, Xg: np.ndarray, trees: np.ndarray) -> np.ndarray:
-        """:meth:`_walk` without the path for many rows: each tree node by node, a boolean mask
-        of the rows at each node (a few cheap calls per node instead of gathers per row)."""
-        pk = self._pack
-        pf, pt, pl, pr = pk.pf, pk.pt, pk.pl, pk.pr
-        cols = np.ascontiguousarray(Xg.T)
-        node = np.empty((trees.size, Xg.shape[0]), dtype=np.int64)
-        for q, i in enumerate(trees.tolist()):
-            o = int(pk.off[i])
-            leaves, masks = [], []
-            stack = [(o, None)]  # (node, mask of its rows; None: all rows)
-            while stack:
-                at, rows = stack.pop()
-                f = pf[at]
-                if f < 0:
-                    leaves.append(at - o)
-                    masks.append(rows)
-                    continue
-                left = cols[f] <= pt[at]
-                if rows is None:
-                    stack += [(pl[at], left), (pr[at], ~left)]
-                else:
-                    left &= rows
-                    stack += [(pl[at], left), (pr[at], rows ^ left)]
-            if len(leaves) == 1:
-                node[q] = o
-            else:  # each row is in one leaf's mask: leaf ids (< 2**24, exact) times the masks
-                local = np.array(leaves, np.float32) @ np.array(masks, np.float32)
-                node[q] = o + local.astype(np.int64)
-        return node.T
+    def _slot(self, i: int) -> TreeSlot:
+        tcls = self._tcls[i]
+        return TreeSlot(i, self._trees[i], self._tcols[i], tcls, self._lcls[i],
+                        tcls.size == len(self._classes))
 
     # ------------------------------------------------------------- learning
     def learn_one(self, x: dict, y: Any) -> EvolutionaryForest:
@@ -463,52 +344,42 @@ class EvolutionaryForest:
             self._learn(Xg[start : start + _CHUNK], yi[start : start + _CHUNK])
         return self
 
-    def _walk_py(self, Xg: np.ndarray, trees: Sequence[int], inbag: np.ndarray | None = None):
-        """The Python walk of a few rows: packed leaf (n, len(trees)) and, for the (row, tree)
-        pairs ``inbag`` marks (over all trees), the tree-local nodes on the path."""
-        pk = self._pack
-        pf, pt, pl, pr = pk.pf, pk.pt, pk.pl, pk.pr
-        offs = [int(pk.off[i]) for i in trees]
-        flags = inbag.tolist() if inbag is not None else None
-        leaves = []
-        paths: list[tuple[int, int, list[int]]] = []
-        for r, x in enumerate(Xg.tolist()):
-            row = []
-            for i, o in zip(trees, offs, strict=True):
-                node = o
-                f = pf[node]
-                if flags is not None and flags[r][i]:
-                    path = [0]
-                    while f >= 0:
-                        node = pl[node] if x[f] <= pt[node] else pr[node]
-                        f = pf[node]
-                        path.append(node - o)
-                    paths.append((i, r, path))
-                else:
-                    while f >= 0:
-                        node = pl[node] if x[f] <= pt[node] else pr[node]
-                        f = pf[node]
-                row.append(node)
-            leaves.append(row)
-        return np.array(leaves, dtype=np.int64).reshape(len(leaves), len(offs)), paths
-
     def _learn(self, Xg: np.ndarray, yi: np.ndarray) -> None:
-        n, P, a = Xg.shape[0], self.n_trees, self.fitness_rate
-        # 2. each sample goes to k random trees
-        inbag = np.zeros((n, P), dtype=bool)
-        picks = np.argpartition(self._rng.random((n, P)), self.k - 1, axis=1)[:, : self.k]
-        inbag[np.arange(n)[:, None], picks] = True
-        small = n * P <= _PY_WALK
-        if small:
-            node, paths = self._walk_py(Xg, range(P), inbag)
-        else:
-            node, path = self._walk(Xg, np.arange(P), record=True)
-        # 3. out-of-bag fitness, F <- a F' + (1 - a) F for each OOB sample in order
+        """Steps 2 to 5 for a batch. The out-of-bag scores (3) of a batch are those of the trees
+        as the batch found them, so they are read before its samples are stored (2)."""
+        inbag = self._choose_trees(Xg.shape[0])
+        node, paths = self._walk_learning(Xg, inbag)
+        self._score_out_of_bag(node, inbag, yi)
+        self._augment(Xg, yi, inbag, node, paths)
+        before = self._n_seen
+        self._n_seen += yi.size
+        self._mutate_due(inbag)
+        period = self.recombination_period
+        for _ in range(self._n_seen // period - before // period):
+            self._recombine()
+
+    def _choose_trees(self, n: int) -> np.ndarray:
+        """2. Each sample goes to ``k`` random trees: the (n, n_trees) in-bag mask."""
+        inbag = np.zeros((n, self.n_trees), dtype=bool)
+        picks = np.argpartition(self._rng.random((n, self.n_trees)), self.k - 1, axis=1)
+        inbag[np.arange(n)[:, None], picks[:, : self.k]] = True
+        return inbag
+
+    def _walk_learning(self, Xg: np.ndarray, inbag: np.ndarray):
+        """Every tree's leaf for each sample, and the in-bag samples' paths (few samples: as
+        (tree, row, tree-local nodes) lists; else as packed nodes level by level)."""
+        if Xg.shape[0] * self.n_trees <= PY_WALK:
+            return self._pack.walk_few(Xg, range(self.n_trees), inbag)
+        return self._pack.walk_paths(Xg, np.arange(self.n_trees))
+
+    def _score_out_of_bag(self, node: np.ndarray, inbag: np.ndarray, yi: np.ndarray) -> None:
+        """3. F <- a F' + (1 - a) F for each out-of-bag sample, in order."""
+        a = self.fitness_rate
         leaf_counts = self._pack.counts[node]  # (n, P, C)
         pred = np.where(leaf_counts.sum(axis=2) > 0, leaf_counts.argmax(axis=2), -1)
         correct = pred == yi[:, None]
         oob = ~inbag
-        if n == 1:  # the same arithmetic as below, with fewer calls
+        if yi.size == 1:  # the same arithmetic as below, with fewer calls
             self._fitness = np.where(
                 oob[0], (1.0 - a) * self._fitness + a * correct[0], self._fitness
             )
@@ -517,24 +388,72 @@ class EvolutionaryForest:
             decay = (1.0 - a) ** oob.sum(axis=0)
             gain = (oob & correct) * (a * (1.0 - a) ** after)
             self._fitness = decay * self._fitness + gain.sum(axis=0)
-        # 2. reservoirs and path counts of the in-bag trees
+
+    def _augment(self, Xg, yi, inbag, node, paths) -> None:
+        """2. The samples go into their trees' reservoirs and are counted along their paths."""
+        n = yi.size
         missing = inbag & (self._lcls[:, yi].T < 0)  # (n, P): a class new to an in-bag tree
         if missing.any():
             for i in np.flatnonzero(missing.any(axis=0)):
                 self._give_classes(int(i), set(yi[missing[:, i]].tolist()))
         trees, rows = np.nonzero(inbag.T)  # (tree, row) pairs grouped by tree
         self._store(rows, trees, Xg, yi, node[rows, trees] - self._pack.off[trees])
-        if small:
+        if n * self.n_trees <= PY_WALK:  # paths as _walk_learning gave them
             self._count_paths(paths, yi)
         else:
-            self._count(path, inbag, yi)
+            self._count(paths, inbag, yi)
         self._age += n
         self._since_mut += inbag.sum(axis=0)
-        self._remember(Xg, yi)
-        before = self._n_seen
-        self._n_seen += n
-        # 5. directed mutation, in rounds: each round searches the changed leaves of every tree
-        # still growing at once (trees mutate independently, so the order does not matter)
+        self._recent.remember(Xg, yi)
+
+    def _store(self, rows, trees, Xg: np.ndarray, yi: np.ndarray, leaves: np.ndarray) -> None:
+        self._cache.mark(self._res.store(rows, trees, Xg, yi, leaves))
+
+    def _count_paths(self, paths: list[tuple[int, int, list[int]]], yi: np.ndarray) -> None:
+        """Count a few samples along their recorded paths (tree-local nodes) in tree and pack."""
+        pk = self._pack
+        y = yi.tolist()
+        C = pk.counts.shape[1]
+        offs = pk.off.tolist()
+        lcls = self._lcls.tolist()
+        keys: list[int] = []
+        for i, r, path in paths:
+            c = y[r]
+            counts, col = self._trees[i].counts, lcls[i][c]
+            for nd in path:  # a few nodes: cheaper one by one than by a fancy index
+                counts[nd, col] += 1.0
+            base = offs[i] * C + c
+            keys += [base + nd * C for nd in path]
+        np.add.at(pk.counts.reshape(-1), keys, 1.0)
+
+    def _count(
+        self, path: list[np.ndarray], inbag: np.ndarray, yi: np.ndarray, trees=None
+    ) -> None:
+        """Count the in-bag samples along their walked (packed) paths in pack and tree; the
+        paths' columns are ``trees`` (all trees if None)."""
+        pk = self._pack
+        C = len(self._classes)
+        steps = np.stack(path)  # (D+1, n, len(trees))
+        moved = np.ones(steps.shape, dtype=bool)
+        moved[1:] = steps[1:] != steps[:-1]
+        moved &= inbag[None]
+        keys = steps[moved] * C + np.broadcast_to(yi[None, :, None], steps.shape)[moved]
+        delta = np.bincount(keys, minlength=pk.counts.size).reshape(pk.counts.shape)
+        pk.counts += delta
+        trees = np.arange(self.n_trees) if trees is None else np.asarray(trees)
+        for i in trees[inbag.any(axis=0)]:
+            o, tree = int(pk.off[i]), self._trees[i]
+            tree.counts[:] += delta[o : o + tree.size][:, self._tcls[i]]
+
+    def _budget(self, fitness: float) -> int:
+        """A tree's node budget: ``max_nodes * F``, odd (a binary tree has an odd node count)."""
+        b = max(1, int(self.max_nodes * max(fitness, 0.0)))
+        return b if b % 2 else b - 1
+
+    def _mutate_due(self, inbag: np.ndarray) -> None:
+        """5. Directed mutation of every tree that received ``mutation_period`` samples since its
+        last, in rounds: each round searches the changed leaves of every tree still growing at
+        once (trees mutate independently, so the order does not matter)."""
         due = np.flatnonzero(self._since_mut >= self.mutation_period).tolist()
         steps = {i: int(self._since_mut[i] // self.mutation_period) for i in due}
         self._since_mut[due] %= self.mutation_period
@@ -552,282 +471,34 @@ class EvolutionaryForest:
             due = again
         for i in sorted(changed):
             self._refresh(i)
-        # 4. recombination
-        period = self.recombination_period
-        for _ in range(self._n_seen // period - before // period):
-            self._recombine()
 
-    def _store(self, rows, trees, Xg: np.ndarray, yi: np.ndarray, leaves: np.ndarray) -> None:
-        """Put the (row, tree) samples into the reservoirs; ``leaves``: tree-local leaf reached."""
-        R = self.reservoir_size
-        if not rows.size:
-            return
-        if rows.size <= _FEW_PAIRS:
-            self._store_few(rows, trees, Xg, yi, leaves)
-            return
-        starts = np.r_[0, np.flatnonzero(trees[1:] != trees[:-1]) + 1]
-        rank = np.arange(trees.size) - np.repeat(starts, np.diff(np.r_[starts, trees.size]))
-        slot = self._res_n[trees] + rank
-        full = slot >= R
-        n_full = int(full.sum())
-        if n_full:
-            slot[full] = self._rng.integers(0, R, size=n_full)
-            # the evicted samples leave their leaves (an index may be stale: filtered on use)
-            evicted = self._res_leaf[trees[full], slot[full]]
-            for t, leaf in zip(trees[full].tolist(), evicted.tolist(), strict=True):
-                self._dirty[t].add(leaf)
-        for t, leaf in zip(trees.tolist(), leaves.tolist(), strict=True):
-            self._dirty[t].add(leaf)
-        self._res_X[trees, slot] = Xg[rows]
-        self._res_y[trees, slot] = yi[rows]
-        self._res_leaf[trees, slot] = leaves
-        self._res_n = np.minimum(self._res_n + np.bincount(trees, minlength=self.n_trees), R)
-
-    def _store_few(self, rows, trees, Xg: np.ndarray, yi: np.ndarray, leaves: np.ndarray) -> None:
-        """``_store`` for a few pairs, in Python (the same slots and random draws)."""
-        R = self.reservoir_size
-        trees_l, rows_l, leaves_l = trees.tolist(), rows.tolist(), leaves.tolist()
-        fill = self._res_n.tolist()
-        slots, full = [], []
-        for q, t in enumerate(trees_l):
-            slot = fill[t]
-            fill[t] += 1
-            if slot >= R:
-                full.append(q)
-            slots.append(slot)
-        if full:
-            for q, slot in zip(
-                full, self._rng.integers(0, R, size=len(full)).tolist(), strict=True
-            ):
-                slots[q] = slot
-                self._dirty[trees_l[q]].add(int(self._res_leaf[trees_l[q], slot]))
-        for t, r, slot, leaf in zip(trees_l, rows_l, slots, leaves_l, strict=True):
-            self._dirty[t].add(leaf)
-            self._res_X[t, slot] = Xg[r]
-            self._res_y[t, slot] = yi[r]
-            self._res_leaf[t, slot] = leaf
-        self._res_n = np.minimum(np.array(fill, dtype=np.int64), R)
-
-    def _count_paths(self, paths: list[tuple[int, int, list[int]]], yi: np.ndarray) -> None:
-        """Count a few samples along their recorded paths (tree-local nodes) in tree and pack."""
-        pk = self._pack
-        y = yi.tolist()
-        C = pk.counts.shape[1]
-        offs = pk.off.tolist()
-        lcls = self._lcls.tolist()
-        keys: list[int] = []
-        for i, r, path in paths:
-            c = y[r]
-            counts, col = self._trees[i]._counts, lcls[i][c]
-            for nd in path:  # a few nodes: cheaper one by one than by a fancy index
-                counts[nd, col] += 1.0
-            base = offs[i] * C + c
-            keys += [base + nd * C for nd in path]
-        np.add.at(pk.counts.reshape(-1), keys, 1.0)
-
-    def _count(
-        self, path: list[np.ndarray], inbag: np.ndarray, yi: np.ndarray, trees=None
-    ) -> None:
-        """Count the in-bag samples along their walked paths; the paths' columns are ``trees``
-        (all trees if None)."""
-        pk = self._pack
-        C = len(self._classes)
-        steps = np.stack(path)  # (D+1, n, len(trees))
-        moved = np.ones(steps.shape, dtype=bool)
-        moved[1:] = steps[1:] != steps[:-1]
-        moved &= inbag[None]
-        keys = steps[moved] * C + np.broadcast_to(yi[None, :, None], steps.shape)[moved]
-        delta = np.bincount(keys, minlength=pk.counts.size).reshape(pk.counts.shape)
-        pk.counts += delta
-        trees = np.arange(self.n_trees) if trees is None else np.asarray(trees)
-        for i in trees[inbag.any(axis=0)]:
-            o, n = int(pk.off[i]), self._trees[i]._n
-            self._trees[i]._counts[:n] += delta[o : o + n][:, self._tcls[i]]
-
-    def _remember(self, Xg: np.ndarray, yi: np.ndarray) -> None:
-        B = self.buffer_size
-        if B <= 0:
-            return
-        Xg, yi = Xg[-B:], yi[-B:]
-        idx = (self._buf_pos + np.arange(yi.size)) % B
-        self._buf_X[idx] = Xg
-        self._buf_y[idx] = yi
-        self._buf_pos = int((self._buf_pos + yi.size) % B)
-        self._buf_n = min(self._buf_n + yi.size, B)
-
-    def _budget(self, fitness: float) -> int:
-        b = max(1, int(self.max_nodes * max(fitness, 0.0)))
-        return b if b % 2 else b - 1
-
-    def _give_classes(self, i: int, classes: set[int]) -> None:
-        """Tree i learns of the forest's ``classes`` (indices) it lacked; its cached splits go."""
-        for c in sorted(classes):
-            self._lcls[i, c] = self._trees[i].add_class(self._classes[c])
-            self._tcls[i] = np.append(self._tcls[i], c)
-        self._invalidate(i)
-
-    # ------------------------------------------------------ split-search cache
-    def _invalidate(self, i: int) -> None:
-        """Forget tree i's cached splits (its features or classes changed)."""
-        self._best[i] = {}
-        self._dirty[i] = set(self._trees[i].leaves().tolist())
-
-    def _sync(self, i: int) -> None:
-        """Recompute tree i's reservoir leaves if its nodes were renumbered or it is new."""
-        tree = self._trees[i]
-        if self._cache_ver[i] == tree._compactions:
-            return
-        n = int(self._res_n[i])
-        if n:
-            X = self._res_X[i, :n][:, self._tcols[i]]
-            self._res_leaf[i, :n] = tree.apply(X)
-        self._invalidate(i)
-        self._cache_ver[i] = tree._compactions
+    def _may_grow(self, i: int) -> bool:
+        """Under budget by a split's worth of slack (so that a budget jittering with fitness does
+        not make a tree grow and prune in turn), with samples for a split."""
+        return (self._trees[i].n_nodes + 4 <= self._budget(float(self._fitness[i]))
+                and self._res.n[i] >= 2 * self.min_samples_leaf)
 
     def _mutate(self, i: int) -> bool:
         """Grow by the best leaf split under budget, prune least-gain nodes over it."""
         tree = self._trees[i]
         budget = self._budget(float(self._fitness[i]))
         if tree.n_nodes > budget:
-            self._sync(i)
-            leaf_of = self._res_leaf[i, : int(self._res_n[i])]
-            best, dirty = self._best[i], self._dirty[i]
-            while tree.n_nodes > budget:
-                pruned = tree._prune()
-                if pruned is None:
-                    break
-                node, left, right = pruned
-                leaf_of[(leaf_of == left) | (leaf_of == right)] = node
-                best.pop(left, None)
-                best.pop(right, None)
-                dirty.add(node)
+            self._cache.prune(self._slot(i), budget)
             return True
-        # grow only with a split's worth of slack, so that a budget jittering with fitness does
-        # not make a tree grow and prune in turn
-        if tree.n_nodes + 4 <= budget and self._res_n[i] >= 2 * self.min_samples_leaf:
-            return self._grow(i)
+        if self._may_grow(i):
+            return self._cache.grow(self._slot(i))
         return False
 
     def _prefetch(self, due: list[int]) -> None:
-        """Search the changed leaves of all trees about to grow in one vectorized pass.
-
-        Trees mutate independently (no randomness), so filling their caches together gives the
-        splits each ``_grow`` would find alone; a tree's columns are padded with NaN (never split)
-        and its classes are the forest's (zero columns do not change a gain).
-        """
-        S = 1 << 24  # group id = tree * S + leaf
-        fill = self._res_n.tolist()
-        todo = []  # (tree, its changed leaves that may split)
-        for i in due:
-            tree = self._trees[i]
-            budget = self._budget(float(self._fitness[i]))
-            if not (tree.n_nodes + 4 <= budget and fill[i] >= max(2, 2 * self.min_samples_leaf)):
-                continue
-            if not tree.features or not tree.classes:
-                continue
-            self._sync(i)
-            if not self._dirty[i] or self._lacks_classes(i, fill[i]):
-                continue
-            leaves = self._live_dirty(i)
-            if leaves:
-                todo.append((i, leaves))
-        if not todo:
-            return
-        # the reservoir samples of those leaves, ordered by (tree, leaf, slot)
-        trees = np.array([i for i, _ in todo], dtype=np.int64)
-        width = max(self._trees[i]._n for i, _ in todo)
-        wanted = np.zeros((len(todo), width), dtype=bool)
-        wanted.ravel()[[q * width + leaf for q, (_, ls) in enumerate(todo) for leaf in ls]] = True
-        live = np.arange(self.reservoir_size) < self._res_n[trees][:, None]
-        leaf_of = np.where(live, self._res_leaf[trees], 0)  # slots past the fill may be stale
-        live &= np.take_along_axis(wanted, leaf_of, axis=1)
-        q, slot = np.nonzero(live)
-        key = q * width + leaf_of[q, slot]
-        order = np.argsort(key, kind="stable")
-        q, slot = q[order], slot[order]
-        at = trees[q]
-        group = at * S + leaf_of[q, slot]
-        y = self._res_y[at, slot]
-        # each tree's columns, padded with NaN (never split) to the widest
-        ncols = [self._tcols[i].size for i, _ in todo]
-        colmap = np.zeros((len(todo), max(ncols)), dtype=np.int64)
-        for r, (i, _) in enumerate(todo):
-            colmap[r, : ncols[r]] = self._tcols[i]
-        V = self._res_X[at[:, None], slot[:, None], colmap[q]]
-        if min(ncols) < colmap.shape[1]:
-            V[np.arange(colmap.shape[1]) >= np.array(ncols)[q][:, None]] = np.nan
-        found = split_search(V, y, group, len(self._classes), self.min_samples_leaf)
-        if found is None:
-            return
-        g, gain_n, j, thr, lc, rc = found
-        for q, (gg, gn, jj, t) in enumerate(
-            zip(g.tolist(), gain_n.tolist(), j.tolist(), thr.tolist(), strict=True)
-        ):
-            i, leaf = divmod(gg, S)
-            tcls = self._tcls[i]
-            self._best[i][leaf] = (gn, jj, t, lc[q][tcls], rc[q][tcls])
-
-    def _lacks_classes(self, i: int, n: int) -> bool:
-        """Whether one of tree i's first ``n`` reservoir samples is of a class the tree lacks."""
-        if self._tcls[i].size == len(self._classes):  # it knows them all
-            return False
-        return bool((self._lcls[i, self._res_y[i, :n]] < 0).any())
-
-    def _live_dirty(self, i: int) -> list[int]:
-        """Tree i's changed leaves that may split (live, above max_depth); clears the marks."""
-        tree, best, dirty = self._trees[i], self._best[i], self._dirty[i]
-        feature, depth, n = tree._feature, tree._depth, tree._n
-        live = [d for d in dirty if 0 <= d < n and feature[d] == -1 and depth[d] < self.max_depth]
-        for leaf in dirty:
-            best.pop(leaf, None)
-        dirty.clear()
-        return live
-
-    def _grow(self, i: int) -> bool:
-        """``Tree.grow`` on the reservoir, re-searching only the leaves whose samples changed."""
-        tree = self._trees[i]
-        n = int(self._res_n[i])
-        if n < 2 or not tree.features or not tree.classes:
-            return False
-        self._sync(i)
-        cols = self._tcols[i]
-        if self._lacks_classes(i, n):  # search without the cache
-            y = self._lcls[i, self._res_y[i, :n]]
-            keep = y >= 0
-            X = self._res_X[i, :n][:, cols]
-            grown = tree._grow(
-                X[keep], y[keep], max_depth=self.max_depth, min_samples_leaf=self.min_samples_leaf
-            )
-            self._cache_ver[i] = -1
-            return grown
-        leaf_of = self._res_leaf[i, :n]
-        best, dirty = self._best[i], self._dirty[i]
-        if dirty:
-            d = self._live_dirty(i)
-            if d:
-                X = self._res_X[i, :n][:, cols]
-                y = self._lcls[i, self._res_y[i, :n]]
-                best.update(tree._best_splits(X, y, leaf_of, d, self.min_samples_leaf, 1.0))
-        if not best:
-            return False
-        total = float(n)
-        leaf = min(best, key=lambda k: (-(best[k][0] / total), k))
-        gn, j, thr, lc, rc = best.pop(leaf)
-        if gn / total <= 1e-12:
-            best[leaf] = (gn, j, thr, lc, rc)
-            return False
-        tree._split(leaf, j, thr, lc, rc)
-        if tree._compactions != self._cache_ver[i]:
-            self._sync(i)
-            return True
-        rows = np.flatnonzero(leaf_of == leaf)
-        left, right = int(tree._left[leaf]), int(tree._right[leaf])
-        leaf_of[rows] = np.where(self._res_X[i, rows, cols[j]] <= thr, left, right)
-        dirty.update((left, right))
-        return True
+        """The split cache's one vectorized search for the trees of ``due`` about to grow."""
+        slots = [self._slot(i) for i in due
+                 if self._may_grow(i) and self._res.n[i] >= 2
+                 and self._trees[i].features and self._trees[i].classes]
+        if slots:
+            self._cache.prefetch(slots, len(self._classes))
 
     def _recombine(self) -> None:
-        """The N fittest make a child from the union of their S, X and Y; the weakest leaves."""
+        """4. The N fittest make a child from the union of their S, X and Y; the weakest leaves."""
         order = np.argsort(-self._fitness, kind="stable")
         parents = order[: self.n_parents]
         weakest = int(order[-1])
@@ -836,8 +507,9 @@ class EvolutionaryForest:
         for p in parents:
             features += [f for f in self._trees[p].features if f not in features]
             classes += [c for c in self._trees[p].classes if c not in classes]
-        Xs = np.concatenate([self._res_X[p, : self._res_n[p]] for p in parents])
-        ys = np.concatenate([self._res_y[p, : self._res_n[p]] for p in parents])
+        res = self._res
+        Xs = np.concatenate([res.X[p, : res.n[p]] for p in parents])
+        ys = np.concatenate([res.y[p, : res.n[p]] for p in parents])
         if ys.size > self.reservoir_size:
             keep = np.sort(self._rng.choice(ys.size, self.reservoir_size, replace=False))
             Xs, ys = Xs[keep], ys[keep]
@@ -847,24 +519,13 @@ class EvolutionaryForest:
         inv = np.full(max(len(self._classes), 1), -1, dtype=np.int64)
         inv[tcls] = np.arange(tcls.size)
         child = Tree(features, classes, capacity=15)
-        child._fit_from(
-            Xs[:, cols],
-            inv[ys],
-            self.max_depth,
-            self._budget(fitness),
-            self.min_samples_leaf,
-            0.0,
-        )
+        self._builder.fit(child, Xs[:, cols], inv[ys], max_nodes=self._budget(fitness))
         self._place(weakest, child, fitness, "self", cols, tcls)
-        self._fill_reservoir(weakest, Xs, ys)
-
-    def _fill_reservoir(self, i: int, Xg: np.ndarray, yi: np.ndarray) -> None:
-        m = yi.size
-        self._res_X[i, :m] = Xg
-        self._res_y[i, :m] = yi
-        self._res_n[i] = m
+        res.fill(weakest, Xs, ys)
 
     def _place(self, i: int, tree: Tree, fitness: float, origin: str, cols, tcls) -> None:
+        """Tree ``i`` becomes ``tree`` (columns ``cols``, classes ``tcls``), with an empty
+        reservoir and age 0."""
         self._trees[i] = tree
         self._tcols[i] = cols
         self._tcls[i] = tcls
@@ -872,48 +533,24 @@ class EvolutionaryForest:
         self._origin[i] = origin
         self._age[i] = 0
         self._since_mut[i] = 0
-        self._res_n[i] = 0
+        self._res.n[i] = 0
         self._lcls[i] = -1
         self._lcls[i, tcls] = np.arange(len(tcls))
-        self._cache_ver[i] = -1  # its reservoir leaves are found at its first mutation
+        self._cache.forget(i)  # its reservoir leaves are found at its first mutation
         self._refresh(i)
 
     # ------------------------------------------------------------ prediction
     def _voters(self) -> np.ndarray:
+        """6. The ``n_voters`` fittest trees."""
         m = self.n_voters or max(1, self.n_trees // 2)
         return np.argsort(-self._fitness, kind="stable")[: min(m, self.n_trees)]
 
     def _proba(self, Xg: np.ndarray) -> np.ndarray:
-        C = len(self._classes)
-        if C == 0:
+        if not self._classes:
             return np.zeros((Xg.shape[0], 0))
         voters = self._voters()
-        if Xg.shape[0] * voters.size <= _PY_WALK:
-            node, _ = self._walk_py(Xg, voters.tolist())
-        else:
-            node, _ = self._walk(Xg, voters)
-        # per voter node: its class shares times the tree's weight, that weight again for each
-        # class the tree knows (a tree votes on a class only if it has seen it: not knowing is
-        # not evidence against), and the weight alone; then one gather of the nodes reached
-        pk = self._pack
         w = np.maximum(self._fitness[voters], 0.0)
-        seg = np.arange(pk.seg)
-        nodes = (pk.off[voters][:, None] + seg[None, :]).ravel()
-        c = pk.counts[nodes]
-        total = c.sum(axis=1, keepdims=True)
-        wn = np.repeat(w, pk.seg)[:, None] * (total > 0)
-        knows = np.repeat(pk.counts[pk.off[voters]] > 0, pk.seg, axis=0)
-        table = np.zeros((pk.counts.shape[0], 2 * C + 1))
-        table[nodes] = np.hstack([c / np.where(total > 0, total, 1.0) * wn, wn * knows, wn])
-        # (n, 2C + 1): voter by voter, the additions (and their order) of table[node].sum(axis=1)
-        summed = np.take(table, node[:, 0], axis=0)
-        for v in range(1, voters.size):
-            summed += np.take(table, node[:, v], axis=0)
-        votes, weight, everyone = summed[:, :C], summed[:, C : 2 * C], summed[:, 2 * C :]
-        weight = np.maximum(weight, self.class_quorum * everyone)
-        votes = np.divide(votes, weight, out=np.zeros(weight.shape), where=weight > 0)
-        s = votes.sum(axis=1, keepdims=True)
-        return np.divide(votes, s, out=np.full(votes.shape, 1.0 / C), where=s > 0)
+        return self._pack.vote(Xg, voters, w, self.class_quorum)
 
     def predict_proba_one(self, x: dict) -> dict[Any, float]:
         """``{label: probability}`` over ``classes_`` (``{}`` before any learning)."""
@@ -956,35 +593,35 @@ class EvolutionaryForest:
         ]
 
     def _samples_of(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        n = int(self._res_n[i])
-        X = self._res_X[i, :n][:, self._tcols[i]]
-        y = self._lcls[i, self._res_y[i, :n]]
+        n = int(self._res.n[i])
+        X = self._res.X[i, :n][:, self._tcols[i]]
+        y = self._lcls[i, self._res.y[i, :n]]
         keep = (y >= 0) & np.isfinite(X).all(axis=1)
         return X[keep].astype(np.float32), y[keep]
 
     def score_tree(self, tree: Tree) -> float | None:
-        """The fitness ``tree`` would have now had it scored the recent-sample buffer out-of-bag
-        as a member: the moving average F <- a*F' + (1-a)*F from ``fitness_init`` over those
+        """The fitness ``tree`` would have now had it scored the recent samples out-of-bag as a
+        member: the moving average F <- a*F' + (1-a)*F from ``fitness_init`` over those
         samples, oldest first, of the classes the tree knows (as its vote counts only there), so
         that a few lucky samples do not rank a newcomer above trees proven on many; None if there
         are none to judge it on."""
-        if self._buf_n == 0 or not tree.classes:
-            return None if self._buf_n == 0 else 0.0
+        recent = self._recent
+        if recent.n == 0 or not tree.classes:
+            return None if recent.n == 0 else 0.0
         cols = [self._fidx.get(f, -1) for f in tree.features]
-        X = np.full((self._buf_n, len(cols)), np.nan)
+        X = np.full((recent.n, len(cols)), np.nan)
         for j, c in enumerate(cols):
             if c >= 0:
-                X[:, j] = self._buf_X[: self._buf_n, c]
-        leaf = tree.apply(X)
-        counts = tree._counts[leaf]
+                X[:, j] = recent.X[: recent.n, c]
+        counts = tree.counts[tree.apply(X)]
         pred = np.where(counts.sum(axis=1) > 0, counts.argmax(axis=1), -1)
         labels = [self._cidx.get(c, -1) for c in tree.classes]
         mapped = np.array(labels + [-2], dtype=np.int64)[pred]
-        y = self._buf_y[: self._buf_n]
-        known = np.isin(y, [i for i, n in zip(labels, tree._counts[0]) if i >= 0 and n > 0])
+        y = recent.y[: recent.n]
+        known = np.isin(y, [i for i, n in zip(labels, tree.counts[0]) if i >= 0 and n > 0])
         if not known.any():
             return None
-        oldest_first = (self._buf_pos + np.arange(self._buf_n)) % self._buf_n
+        oldest_first = recent.oldest_first()
         correct = (mapped == y)[oldest_first][known[oldest_first]]
         a, m = self.fitness_rate, correct.size
         weights = a * (1.0 - a) ** np.arange(m - 1, -1, -1)
@@ -999,8 +636,8 @@ class EvolutionaryForest:
     ) -> bool:
         """Let a tree from elsewhere compete; True if it entered the population.
 
-        It is scored on the recent-sample buffer (all out-of-bag for it) by the fitness rule
-        (:meth:`score_tree`). With an empty buffer it gets ``fitness`` (the sender's claim),
+        It is scored on the recent samples (all out-of-bag for it) by the fitness rule
+        (:meth:`score_tree`). With no recent samples it gets ``fitness`` (the sender's claim),
         capped at the population's median. It replaces the weakest tree if it scores higher.
         Its reservoir starts with ``samples`` (its S_i as :attr:`Member.samples` gives them;
         empty if None), and it takes the recent samples as a member would have: each with chance
@@ -1025,25 +662,24 @@ class EvolutionaryForest:
             m = min(len(y), self.reservoir_size)
             Xg = np.full((m, len(self._features)), np.nan)
             Xg[:, cols] = X[:m]
-            self._fill_reservoir(weakest, Xg, tcls[np.asarray(y[:m], dtype=np.int64)])
+            self._res.fill(weakest, Xg, tcls[np.asarray(y[:m], dtype=np.int64)])
         self._take_recent(weakest)
         return True
 
     def _take_recent(self, i: int) -> None:
-        """Tree i, just adopted, takes each sample of the recent-sample buffer with chance
-        k / n_trees, as it would have as a member: into its reservoir and its node counts. A tree
-        from a robot that never met this robot's ground would otherwise keep its sender's view of
-        it (the sender's counts) and, being right on the common ground, outvote what this robot
-        learned first."""
-        n = self._buf_n
+        """Tree i, just adopted, takes each recent sample with chance k / n_trees, as it would
+        have as a member: into its reservoir and its node counts. A tree from a robot that never
+        met this robot's ground would otherwise keep its sender's view of it (the sender's
+        counts) and, being right on the common ground, outvote what this robot learned first."""
+        n = self._recent.n
         if n == 0:
             return
         take = self._rng.random(n) < self.k / self.n_trees
         if not take.any():
             return
-        Xg, yi = self._buf_X[:n][take], self._buf_y[:n][take]
+        Xg, yi = self._recent.X[:n][take], self._recent.y[:n][take]
         self._give_classes(i, set(yi.tolist()) - set(self._tcls[i].tolist()))
-        node, path = self._walk(Xg, np.array([i]), record=True)
+        node, path = self._pack.walk_paths(Xg, np.array([i]))
         rows = np.arange(yi.size)
         trees = np.full(yi.size, i)
         self._store(rows, trees, Xg, yi, node[:, 0] - self._pack.off[i])
@@ -1051,7 +687,7 @@ class EvolutionaryForest:
 
     def stats(self) -> list[dict[str, Any]]:
         """Fitness, size, age and origin of every tree."""
-        fitness, age, samples = self._fitness.tolist(), self._age.tolist(), self._res_n.tolist()
+        fitness, age, samples = self._fitness.tolist(), self._age.tolist(), self._res.n.tolist()
         return [
             {
                 "fitness": fitness[i],
@@ -1074,18 +710,13 @@ class EvolutionaryForest:
             "rng": {"bit_generator": rng["bit_generator"], "state": _ints_to_str(rng)},
             "features": list(self._features),
             "classes": list(self._classes),
-            "trees": [t._raw_state() for t in self._trees],
+            "trees": [t.state() for t in self._trees],
             "fitness": self._fitness.copy(),
             "origin": list(self._origin),
             "age": self._age.copy(),
             "since_mut": self._since_mut.copy(),
-            "res_X": self._res_X.copy(),
-            "res_y": self._res_y.copy(),
-            "res_n": self._res_n.copy(),
-            "buf_X": self._buf_X.copy(),
-            "buf_y": self._buf_y.copy(),
-            "buf_n": self._buf_n,
-            "buf_pos": self._buf_pos,
+            **self._res.state(),
+            **self._recent.state(),
             "n_seen": self._n_seen,
         }
 
@@ -1098,19 +729,14 @@ class EvolutionaryForest:
         forest._fidx = {f: i for i, f in enumerate(forest._features)}
         forest._classes = list(d["classes"])
         forest._cidx = {c: i for i, c in enumerate(forest._classes)}
-        forest._trees = [Tree._from_raw_state(s) for s in d["trees"]]
+        forest._trees = [Tree.from_state(s) for s in d["trees"]]
         forest._fitness = np.asarray(d["fitness"], np.float64).copy()
         forest._origin = list(d["origin"])
         forest._age = np.asarray(d["age"], np.int64).copy()
         forest._since_mut = np.asarray(d["since_mut"], np.int64).copy()
         G = len(forest._features)
-        P, R = forest.n_trees, forest.reservoir_size
-        forest._res_X = np.asarray(d["res_X"], np.float64).reshape(P, R, G).copy()
-        forest._res_y = np.asarray(d["res_y"], np.int64).reshape(P, R).copy()
-        forest._res_n = np.asarray(d["res_n"], np.int64).copy()
-        forest._buf_X = np.asarray(d["buf_X"], np.float64).reshape(forest.buffer_size, G).copy()
-        forest._buf_y = np.asarray(d["buf_y"], np.int64).copy()
-        forest._buf_n, forest._buf_pos = int(d["buf_n"]), int(d["buf_pos"])
+        forest._res.load_state(d, G)
+        forest._recent.load_state(d, G)
         forest._n_seen = int(d["n_seen"])
         forest._tcols = [
             np.array([forest._fidx[f] for f in t.features], np.int64) for t in forest._trees
@@ -1118,7 +744,7 @@ class EvolutionaryForest:
         forest._tcls = [
             np.array([forest._cidx[c] for c in t.classes], np.int64) for t in forest._trees
         ]
-        forest._lcls = np.full((P, len(forest._classes)), -1, dtype=np.int64)
+        forest._lcls = np.full((forest.n_trees, len(forest._classes)), -1, dtype=np.int64)
         for i, tcls in enumerate(forest._tcls):
             forest._lcls[i, tcls] = np.arange(len(tcls))
         forest._rebuild_pack()

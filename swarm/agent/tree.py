@@ -1,4 +1,4 @@
-"""A classification tree grown by entropy dichotomization, stored as parallel numpy arrays.
+"""A classification tree stored as parallel numpy arrays, with a declared API to change it.
 
 Node ``i`` of a tree is described by ``feature[i]`` (index into ``features`` of the split feature,
 ``-1`` at a leaf), ``threshold[i]`` (go left when ``x[feature] <= threshold``), ``left[i]`` and
@@ -6,11 +6,10 @@ Node ``i`` of a tree is described by ``feature[i]`` (index into ``features`` of 
 reached the node, in the column order of ``classes``). This is the layout of scikit-learn's
 ``_tree.pyx`` and the wire form of ``to_dict``.
 
-Information gain of a split of a node holding samples S into S_d and S_!d is the paper's
-``H(S) - P(S_d|S) H(S_d) - P(S_!d|S) H(S_!d)``. When a tree picks *which* leaf to split (``grow``)
-or which node to collapse (``prune``) it compares the gain weighted by the share of the tree's
-samples that reach the node, ``|S| / |S_root| * gain``: the decrease of the tree's conditional
-entropy over its whole sample set. Unweighted, a two-sample leaf would always win.
+What grows and prunes a tree is :class:`swarm.agent.builder.TreeBuilder` (entropy
+dichotomization); ``Tree.fit``, ``grow`` and ``prune`` are shortcuts to it. A tree changes only
+through :meth:`Tree.split`, :meth:`Tree.collapse`, :meth:`Tree.reset`, :meth:`Tree.compact`,
+:meth:`Tree.add_class`, :meth:`Tree.add_feature` and its writable ``counts``.
 
 A missing value (NaN, only produced internally for a feature absent from a sample) goes right.
 """
@@ -22,163 +21,14 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Tree", "TreeFormatError", "entropy", "information_gain", "split_search"]
+from swarm.agent.builder import TreeBuilder
+from swarm.agent.inputs import check_label, check_matrix, encode_labels
+
+__all__ = ["Tree", "TreeFormatError"]
 
 
 class TreeFormatError(ValueError):
     """Plain data that does not describe a consistent tree (raised by ``Tree.from_dict``)."""
-
-
-def entropy(counts: np.ndarray) -> np.ndarray:
-    """Shannon entropy in bits of class-count rows (last axis); 0 for an empty row."""
-    counts = np.asarray(counts, dtype=np.float64)
-    n = counts.sum(axis=-1)
-    n_safe = n + (n == 0)
-    c_log_c = (counts * np.log2(counts + (counts == 0))).sum(axis=-1)
-    return np.maximum(np.log2(n_safe) - c_log_c / n_safe, 0.0)
-
-
-def information_gain(parent: np.ndarray, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-    """``H(S) - P(S_l|S) H(S_l) - P(S_r|S) H(S_r)`` from class counts (rows broadcast)."""
-    left = np.asarray(left, dtype=np.float64)
-    right = np.asarray(right, dtype=np.float64)
-    nl = left.sum(axis=-1)
-    nr = right.sum(axis=-1)
-    n = np.where(nl + nr > 0, nl + nr, 1.0)
-    return entropy(parent) - (nl * entropy(left) + nr * entropy(right)) / n
-
-
-def _xlogx(x: np.ndarray) -> np.ndarray:
-    """``x * log2(x)`` of counts (0 at 0); ``n H(S) = xlogx(n) - sum xlogx(counts)``."""
-    return x * np.log2(np.maximum(x, 1.0))
-
-
-def _class_sum(table: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """``table[counts].sum(axis=-1)`` for a few classes: the same additions in the same order,
-    without numpy's slow reduction over a short last axis."""
-    total = table[counts[..., 0]]
-    for c in range(1, counts.shape[-1]):
-        total = total + table[counts[..., c]]
-    return total
-
-
-def split_search(
-    V: np.ndarray, y: np.ndarray, group: np.ndarray, n_cls: int, min_samples_leaf: int
-):
-    """The best split of every group of rows (rows sorted by ``group``), or None if none splits.
-
-    Returns arrays (group id, gain * |S_group|, column, threshold, left counts, right counts),
-    one entry per group that has a valid split: highest gain, then lowest column, then lowest
-    threshold. A split puts at least ``min_samples_leaf`` rows on each side and falls between
-    two distinct finite values (NaN goes right); an all-NaN column never splits. One
-    vectorized pass over the (position x column) grid, a few dozen numpy calls in all.
-    """
-    m = V.shape[0]
-    if m < 2 or V.shape[1] == 0:
-        return None
-    first = np.ones(m, dtype=bool)
-    first[1:] = group[1:] != group[:-1]
-    starts = np.flatnonzero(first)
-    gpos = np.cumsum(first) - 1
-    ends = np.append(starts[1:], m)
-    # every column sorted by (group, value), NaN last within its group (lexsort is stable; on
-    # the groups' ranks in the smallest integer type it is faster than on the group ids)
-    rank = gpos.astype(np.min_scalar_type(starts.size))
-    order = np.lexsort((V, np.broadcast_to(rank[:, None], V.shape)), axis=0)
-    vs = np.take_along_axis(V, order, axis=0)
-    cum = np.cumsum(y[order][..., None] == np.arange(n_cls), axis=0)  # (m, f, C)
-    base = np.zeros((starts.size,) + cum.shape[1:], dtype=cum.dtype)
-    base[1:] = cum[starts[1:] - 1]
-    total = cum[ends - 1] - base  # (groups, f, C): the same in every column
-    left = cum - base[gpos]  # a split after position p: the group's positions up to p go left
-    right = total[gpos] - left
-    nl = np.arange(1, m + 1) - starts[gpos]
-    nr = (ends - starts)[gpos] - nl
-    # n H(S) = xlogx(n) - sum xlogx(counts), from a table of xlogx of integers
-    table = _xlogx(np.arange(m + 1, dtype=np.float64))
-    parent = table[ends - starts] - _class_sum(table, total[:, 0])
-    w = _class_sum(table, left) + _class_sum(table, right)  # (m, f)
-    w += (parent[gpos] - table[nl] - table[nr])[:, None]
-    msl = max(min_samples_leaf, 1)
-    ok = (nl >= msl) & (nr >= msl)
-    cur, nxt = vs[:-1], vs[1:]
-    valid = np.zeros(vs.shape, dtype=bool)
-    valid[:-1] = ok[:-1, None] & ~np.isnan(cur) & ((cur < nxt) | np.isnan(nxt))
-    w = np.where(valid, np.maximum(w, 0.0), -np.inf)  # gain * |S_group|
-    gmax = np.maximum.reduceat(w, starts, axis=0)  # (groups, f)
-    bf = gmax.argmax(axis=1)  # first maximum: lowest column
-    top = gmax[np.arange(starts.size), bf]
-    hit = np.flatnonzero(w[np.arange(m), bf[gpos]] == top[gpos])
-    head = np.ones(hit.size, dtype=bool)
-    head[1:] = gpos[hit[1:]] != gpos[hit[:-1]]
-    bp = hit[head]  # first hit of each group: lowest position
-    bp = bp[np.isfinite(top[gpos[bp]])]
-    if not bp.size:
-        return None
-    bg = gpos[bp]
-    bf = bf[bg]
-    lo_v, hi_v = vs[bp, bf], vs[bp + 1, bf]
-    mid = (lo_v + hi_v) / 2.0
-    thr = np.where(np.isnan(hi_v), lo_v, np.where(mid < hi_v, mid, lo_v))
-    lc = left[bp, bf].astype(np.float64)
-    rc = right[bp, bf].astype(np.float64)
-    return group[starts[bg]], top[bg], bf, thr, lc, rc
-
-
-def check_matrix(X: Any, n_features: int | None = None) -> np.ndarray:
-    """``X`` as a finite 2-D float64 array, or a clear ``ValueError``."""
-    try:
-        X = np.asarray(X, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"features must be numeric: {exc}") from None
-    if X.ndim == 1 and n_features is not None and X.shape[0] == n_features:
-        X = X[None, :]
-    if X.ndim != 2:
-        raise ValueError(f"features must be a 2-D array (n_samples, n_features), got {X.shape}")
-    if n_features is not None and X.shape[1] != n_features:
-        raise ValueError(f"expected {n_features} feature columns, got {X.shape[1]}")
-    if not np.isfinite(X).all():
-        raise ValueError("features must be finite (found NaN or infinity)")
-    return X
-
-
-def check_label(label: Any) -> Any:
-    """A label as a plain hashable int, float or str, or a clear ``ValueError``."""
-    if isinstance(label, np.generic):
-        label = label.item()
-    if isinstance(label, bool):
-        label = int(label)
-    if isinstance(label, float) and not np.isfinite(label):
-        raise ValueError(f"a float label must be finite, got {label!r}")
-    if not isinstance(label, int | float | str):
-        raise ValueError(f"labels must be int, float or str, got {type(label).__name__}")
-    return label
-
-
-def encode_labels(y: Any, classes: list | None = None) -> tuple[list, np.ndarray]:
-    """Labels ``y`` as indices into ``classes`` (sorted unique labels when not given)."""
-    if isinstance(y, np.ndarray) and y.dtype.kind in "iuf" and y.ndim == 1:
-        if y.dtype.kind == "f" and not np.isfinite(y).all():
-            raise ValueError("float labels must be finite")
-        uniq, inv = np.unique(y, return_inverse=True)
-        found = [check_label(u) for u in uniq]
-    else:
-        if isinstance(y, np.ndarray) and y.ndim != 1:
-            raise ValueError(f"labels must be 1-D, got shape {y.shape}")
-        labels = [check_label(v) for v in y]
-        found = sorted(set(labels), key=lambda v: (isinstance(v, str), v))
-        pos = {v: i for i, v in enumerate(found)}
-        inv = np.fromiter((pos[v] for v in labels), dtype=np.int64, count=len(labels))
-    if classes is None:
-        return found, inv.astype(np.int64)
-    index = {v: i for i, v in enumerate(classes)}
-    classes = list(classes)
-    for v in found:
-        if v not in index:
-            index[v] = len(classes)
-            classes.append(v)
-    remap = np.array([index[v] for v in found], dtype=np.int64)
-    return classes, remap[inv] if len(found) else inv.astype(np.int64)
 
 
 class Tree:
@@ -262,13 +112,35 @@ class Tree:
         """Samples counted at the root."""
         return float(self._counts[0].sum()) if self.classes else 0.0
 
+
+    @property
+    def node_depth(self) -> np.ndarray:
+        """Depth of every node slot (root 0)."""
+        return self._depth[: self._n]
+
+    @property
+    def size(self) -> int:
+        """Node slots in use: the live nodes and, until the next :meth:`compact`, the slots that
+        :meth:`collapse` orphaned (node indices are below it)."""
+        return self._n
+
+    @property
+    def renumberings(self) -> int:
+        """How many times :meth:`compact` renumbered the nodes: node indices held elsewhere from
+        before the last one are stale."""
+        return self._compactions
+
     def _live_mask(self) -> np.ndarray:
-        # slots orphaned by prune are marked feature == -2 until the next compaction
+        # slots orphaned by collapse are marked feature == -2 until the next compaction
         return self._feature[: self._n] != -2
 
     def leaves(self) -> np.ndarray:
         """Indices of the live leaves."""
         return np.flatnonzero(self._live_mask() & (self._feature[: self._n] < 0))
+
+    def internal_nodes(self) -> np.ndarray:
+        """Indices of the live internal nodes."""
+        return np.flatnonzero(self._feature[: self._n] >= 0)  # orphans are -2
 
     # -------------------------------------------------------------- structure
     def _reserve(self, extra: int) -> None:
@@ -277,7 +149,7 @@ class Tree:
         if need <= cap:
             return
         if self._n - self._n_live > self._n_live:
-            self._compact()
+            self.compact()
             need = self._n + extra
             if need <= cap:
                 return
@@ -300,7 +172,7 @@ class Tree:
             order.append(frontier)
         return np.concatenate(order)
 
-    def _compact(self) -> np.ndarray:
+    def compact(self) -> np.ndarray:
         """Renumber live nodes breadth-first; returns old index -> new index (-1: orphan)."""
         order = self._order()
         new_index = np.full(self._n, -1, dtype=np.int32)
@@ -340,7 +212,9 @@ class Tree:
         self.features.append(name)
         return len(self.features) - 1
 
-    def _split(self, node: int, feature: int, threshold: float, lc: np.ndarray, rc: np.ndarray):
+    def split(self, node: int, feature: int, threshold: float, lc: np.ndarray, rc: np.ndarray):
+        """Make leaf ``node`` internal, splitting on column ``feature`` at ``threshold``, with two
+        new leaves counting ``lc`` and ``rc`` (it may renumber first: see ``renumberings``)."""
         before = self._compactions
         self._reserve(2)
         if self._compactions != before:  # the reservation renumbered the nodes
@@ -358,6 +232,25 @@ class Tree:
             self._left[child] = self._right[child] = -1
             self._depth[child] = self._depth[node] + 1
             self._counts[child] = c
+
+
+    def collapse(self, node: int) -> tuple[int, int]:
+        """Make internal ``node`` a leaf; its two children (leaves) become orphan slots until the
+        next :meth:`compact`. Returns the former children."""
+        kids = int(self._left[node]), int(self._right[node])
+        self._feature[self._left[node]] = self._feature[self._right[node]] = -2
+        self._feature[node] = -1
+        self._threshold[node] = 0.0
+        self._left[node] = self._right[node] = -1
+        self._n_live -= 2
+        return kids
+
+    def reset(self, root_counts: Any) -> None:
+        """Back to a single leaf counting ``root_counts``."""
+        self._n = self._n_live = 1
+        self._feature[0], self._left[0], self._right[0], self._threshold[0] = -1, -1, -1, 0.0
+        self._depth[0] = 0
+        self._counts[0] = root_counts
 
     # ------------------------------------------------------------- prediction
     def apply(self, X: np.ndarray) -> np.ndarray:
@@ -403,7 +296,7 @@ class Tree:
             return np.asarray(labels.tolist())
         return labels
 
-    # --------------------------------------------------------------- learning
+    # --------------------------------------------------------------- counting
     def update(self, X: np.ndarray, yi: np.ndarray) -> None:
         """Count samples (class indices ``yi``) in every node on their path."""
         n_cls = len(self.classes)
@@ -424,72 +317,7 @@ class Tree:
         flat = np.bincount(np.concatenate(hits), minlength=self._n * n_cls)
         self._counts[: self._n] += flat[: self._n * n_cls].reshape(self._n, n_cls)
 
-    def _best_splits(
-        self,
-        X: np.ndarray,
-        yi: np.ndarray,
-        leaf_of: np.ndarray,
-        candidates: np.ndarray,
-        min_samples_leaf: int,
-        n_total: float | None = None,
-    ) -> dict[int, tuple[float, int, float, np.ndarray, np.ndarray]]:
-        """Best split (weighted gain, feature, threshold, left counts, right counts) per leaf.
-
-        The gain is weighted by ``|S_leaf| / n_total`` (``n_total``: rows of ``X`` by default);
-        ``n_total=1`` gives ``gain * |S_leaf|``, which a cache can weight later. One vectorized
-        pass over every candidate leaf and feature: a few dozen numpy calls whatever their number.
-        """
-        n_cls = max(len(self.classes), 1)
-        if X.shape[1] == 0:
-            return {}
-        cand = np.zeros(self._n, dtype=bool)
-        cand[candidates] = True
-        rows = np.flatnonzero(cand[leaf_of])
-        m = rows.size
-        if m < 2:
-            return {}
-        n_total = float(X.shape[0]) if n_total is None else float(n_total)
-        rows = rows[np.argsort(leaf_of[rows], kind="stable")]  # grouped by leaf
-        found = split_search(X[rows], yi[rows], leaf_of[rows], n_cls, min_samples_leaf)
-        out = {}
-        if found is None:
-            return out
-        leaf, gain_n, j, t, lc, rc = found
-        for q, (k, g, jj, tt) in enumerate(
-            zip(leaf.tolist(), (gain_n / n_total).tolist(), j.tolist(), t.tolist(), strict=True)
-        ):
-            out[k] = (g, jj, tt, lc[q], rc[q])
-        return out
-
-    def _grow(
-        self,
-        X: np.ndarray,
-        yi: np.ndarray,
-        *,
-        max_depth: int | None = None,
-        min_samples_leaf: int = 1,
-        min_gain: float = 0.0,
-    ) -> bool:
-        """Split the leaf whose best split has the highest weighted gain on (X, yi)."""
-        if X.shape[0] < 2 or X.shape[1] == 0 or not self.classes:
-            return False
-        leaf_of = self.apply(X)
-        leaves = self.leaves()
-        if max_depth is not None:
-            leaves = leaves[self._depth[leaves] < max_depth]
-        best = self._best_splits(X, yi, leaf_of, leaves, min_samples_leaf)
-        return self._apply_best(best, min_gain)
-
-    def _apply_best(self, best: dict, min_gain: float) -> bool:
-        if not best:
-            return False
-        leaf = min(best, key=lambda k: (-best[k][0], k))
-        w, j, thr, lc, rc = best[leaf]
-        if w <= min_gain or w <= 1e-12:
-            return False
-        self._split(leaf, j, thr, lc, rc)
-        return True
-
+    # ---------------------------------------------------------------- growing (TreeBuilder)
     def grow(
         self,
         X: Any,
@@ -505,9 +333,7 @@ class Tree:
         """
         X = check_matrix(X, len(self.features))
         self.classes, yi = self._encode(y)
-        return self._grow(
-            X, yi, max_depth=max_depth, min_samples_leaf=min_samples_leaf, min_gain=min_gain
-        )
+        return TreeBuilder(max_depth, min_samples_leaf, min_gain).grow(self, X, yi)
 
     def _encode(self, y: Any) -> tuple[list, np.ndarray]:
         classes, yi = encode_labels(y, self.classes)
@@ -515,48 +341,12 @@ class Tree:
             self._counts = np.concatenate([self._counts, np.zeros((self._counts.shape[0], 1))], 1)
         return classes, yi
 
-    def node_gains(self) -> np.ndarray:
-        """Weighted information gain of every node's split from its counts (NaN at leaves)."""
-        n = self._n
-        internal = self._feature[:n] >= 0
-        gains = np.full(n, np.nan)
-        if not internal.any() or not self.classes:
-            return gains
-        nodes = np.flatnonzero(internal)
-        parent = self._counts[nodes]
-        lc = self._counts[self._left[nodes]]
-        rc = self._counts[self._right[nodes]]
-        root = max(float(self._counts[0].sum()), 1.0)
-        gains[nodes] = information_gain(parent, lc, rc) * parent.sum(axis=1) / root
-        return gains
-
     def prune(self) -> bool:
         """Collapse the internal node of least information gain whose children are both leaves.
 
         Returns False when the tree is a single leaf.
         """
-        return self._prune() is not None
-
-    def _prune(self) -> tuple[int, int, int] | None:
-        """``prune``, returning (collapsed node, its former left, right child) or None."""
-        n = self._n
-        live = self._live_mask()
-        internal = live & (self._feature[:n] >= 0)
-        if not internal.any():
-            return None
-        nodes = np.flatnonzero(internal)
-        twigs = nodes[
-            (self._feature[self._left[nodes]] < 0) & (self._feature[self._right[nodes]] < 0)
-        ]
-        gains = self.node_gains()[twigs]
-        node = int(twigs[np.lexsort((-twigs, gains))[0]])  # least gain; ties: newest node
-        kids = int(self._left[node]), int(self._right[node])
-        self._feature[self._left[node]] = self._feature[self._right[node]] = -2
-        self._feature[node] = -1
-        self._threshold[node] = 0.0
-        self._left[node] = self._right[node] = -1
-        self._n_live -= 2
-        return node, kids[0], kids[1]
+        return TreeBuilder().prune(self) is not None
 
     @classmethod
     def fit(
@@ -586,35 +376,8 @@ class Tree:
             raise ValueError(f"{X.shape[0]} rows of features but {len(y_list)} labels")
         labels, yi = encode_labels(y_list, None if classes is None else list(classes))
         tree = cls(features, labels, capacity=15)
-        tree._fit_from(X, yi, max_depth, max_nodes, min_samples_leaf, min_gain)
+        TreeBuilder(max_depth, min_samples_leaf, min_gain).fit(tree, X, yi, max_nodes)
         return tree
-
-    def _fit_from(self, X, yi, max_depth, max_nodes, min_samples_leaf, min_gain) -> None:
-        """Reset to a root counting (X, yi) and grow best-first, caching each leaf's best split."""
-        n_cls = len(self.classes)
-        self._n = self._n_live = 1
-        self._feature[0], self._left[0], self._right[0], self._threshold[0] = -1, -1, -1, 0.0
-        self._depth[0] = 0
-        self._counts[0] = np.bincount(yi, minlength=n_cls)[:n_cls] if yi.size else 0.0
-        if X.shape[0] < 2 or X.shape[1] == 0:
-            return
-        leaf_of = np.zeros(X.shape[0], dtype=np.int64)
-        best = self._best_splits(X, yi, leaf_of, np.array([0]), min_samples_leaf)
-        while max_nodes is None or self._n_live + 2 <= max_nodes:
-            if max_depth is not None:
-                best = {k: v for k, v in best.items() if self._depth[k] < max_depth}
-            if not best:
-                break
-            leaf = min(best, key=lambda k: (-best[k][0], k))
-            if not self._apply_best({leaf: best[leaf]}, min_gain):
-                break
-            del best[leaf]
-            f, t = self._feature[leaf], self._threshold[leaf]
-            rows = np.flatnonzero(leaf_of == leaf)
-            go_left = X[rows, f] <= t
-            leaf_of[rows] = np.where(go_left, self._left[leaf], self._right[leaf])
-            kids = np.array([self._left[leaf], self._right[leaf]])
-            best.update(self._best_splits(X, yi, leaf_of, kids, min_samples_leaf))
 
     # -------------------------------------------------------------- plain data
     def to_dict(self) -> dict[str, Any]:
@@ -704,7 +467,7 @@ class Tree:
         other._n, other._n_live = self._n, self._n_live
         return other
 
-    def _raw_state(self) -> dict[str, Any]:
+    def state(self) -> dict[str, Any]:
         """Exact internal state (orphan slots included) for checkpoints."""
         n = self._n
         return {
@@ -720,7 +483,8 @@ class Tree:
         }
 
     @classmethod
-    def _from_raw_state(cls, s: dict[str, Any]) -> Tree:
+    def from_state(cls, s: dict[str, Any]) -> Tree:
+        """The tree :meth:`state` describes, slot for slot."""
         n = len(s["feature"])
         tree = cls(s["features"], s["classes"], capacity=n)
         tree._feature[:] = np.asarray(s["feature"], np.int32)

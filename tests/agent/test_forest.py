@@ -33,11 +33,11 @@ def test_oob_fitness_update_by_hand():
     f.learn_many(X[:150], y[:150])
     x, label = X[150], int(y[150])
     before = f._fitness.copy()
-    n_before = f._res_n.copy()
+    n_before = f._res.n.copy()
     age_before = f._age.copy()
     preds = [tree_prediction(f, i, x) for i in range(5)]
     f.learn_one({str(j): float(v) for j, v in enumerate(x)}, label)
-    inbag = f._res_n > n_before  # reservoirs are not full yet: the receivers grew
+    inbag = f._res.n > n_before  # reservoirs are not full yet: the receivers grew
     assert inbag.sum() == 2
     assert (f._age == age_before + 1).all()
     a = 0.1
@@ -53,7 +53,7 @@ def test_each_sample_goes_to_k_trees():
     f = EvolutionaryForest(seed=2, n_trees=6, k=2, reservoir_size=100)
     X, y = stream(1, 30)
     f.learn_many(X, y)
-    assert f._res_n.sum() == 30 * 2
+    assert f._res.n.sum() == 30 * 2
     # the path counts of the roots count each sample once per receiving tree
     assert sum(t.counts[0].sum() for t in f._trees) == 30 * 2
 
@@ -68,7 +68,7 @@ def test_recombination_takes_the_union():
     f.learn_many(X, y)
     f._fitness[:] = [0.9, 0.8, 0.3, 0.1]
     parents = [f._trees[0], f._trees[1]]
-    res = [f._res_X[p, : f._res_n[p]].copy() for p in (0, 1)]
+    res = [f._res.X[p, : f._res.n[p]].copy() for p in (0, 1)]
     f._recombine()
     child = f._trees[3]  # the weakest left, the child took its place
     assert f._origin[3] == "self" and f._age[3] == 0
@@ -76,9 +76,9 @@ def test_recombination_takes_the_union():
     union_f = set(parents[0].features) | set(parents[1].features)
     assert set(child.features) == union_f
     assert set(child.classes) == set(parents[0].classes) | set(parents[1].classes)
-    n = f._res_n[3]
+    n = f._res.n[3]
     assert n == len(res[0]) + len(res[1])
-    np.testing.assert_array_equal(f._res_X[3, :n], np.vstack(res))
+    np.testing.assert_array_equal(f._res.X[3, :n], np.vstack(res))
     assert child.counts[0].sum() == n
 
 
@@ -108,9 +108,9 @@ def test_memory_is_bounded():
     f = EvolutionaryForest(seed=5, n_trees=6, k=2, reservoir_size=50, max_nodes=15)
     X, y = stream(3, 3000)
     f.learn_many(X, y)
-    assert f._res_X.shape == (6, 50, 3)
+    assert f._res.X.shape == (6, 50, 3)
     assert all(t._n <= 2 * 15 + 4 for t in f._trees)
-    assert f._buf_X.shape[0] == f.buffer_size
+    assert f._recent.X.shape[0] == f.buffer_size
 
 
 def trained(seed: int, n: int, **kw) -> EvolutionaryForest:
@@ -279,23 +279,25 @@ def test_split_cache_matches_a_full_search():
         else:
             f.learn_many(X[start : start + 30], y[start : start + 30])
         for i, tree in enumerate(f._trees):
-            if f._cache_ver[i] != tree._compactions:
+            cache = f._cache
+            if cache.version[i] != tree.renumberings:
                 continue  # renumbered since: the next mutation recomputes everything
-            n = int(f._res_n[i])
-            X_local = f._res_X[i, :n][:, f._tcols[i]]
-            y_local = f._lcls[i, f._res_y[i, :n]]
-            leaf_of = f._res_leaf[i, :n]
+            n = int(f._res.n[i])
+            X_local = f._res.X[i, :n][:, f._tcols[i]]
+            y_local = f._lcls[i, f._res.y[i, :n]]
+            leaf_of = f._res.leaf[i, :n]
             np.testing.assert_array_equal(leaf_of, tree.apply(X_local))
-            changed = f._live_dirty(i)
+            changed = cache._live_dirty(f._slot(i))
+            builder = cache.builder
             if changed:
-                found = tree._best_splits(X_local, y_local, leaf_of, changed, f.min_samples_leaf, 1)
-                f._best[i].update(found)
+                found = builder.best_splits(tree, X_local, y_local, leaf_of, changed, n_total=1)
+                cache.best[i].update(found)
             leaves = tree.leaves()
-            leaves = leaves[tree._depth[leaves] < f.max_depth]
-            full = tree._best_splits(X_local, y_local, leaf_of, leaves, f.min_samples_leaf, 1)
-            assert set(f._best[i]) == set(full)
+            leaves = leaves[tree.node_depth[leaves] < f.max_depth]
+            full = builder.best_splits(tree, X_local, y_local, leaf_of, leaves, n_total=1)
+            assert set(cache.best[i]) == set(full)
             for leaf, (gain, j, thr, lc, rc) in full.items():
-                c_gain, c_j, c_thr, c_lc, c_rc = f._best[i][leaf]
+                c_gain, c_j, c_thr, c_lc, c_rc = cache.best[i][leaf]
                 assert (c_j, c_thr) == (j, thr)
                 assert c_gain == pytest.approx(gain, rel=1e-9, abs=1e-9)
                 np.testing.assert_array_equal(c_lc, lc)

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from swarm.agent.tree import Tree, TreeFormatError, entropy, information_gain
+from swarm.agent.builder import entropy, information_gain, node_gains
+from swarm.agent.tree import Tree, TreeFormatError
 
 
 def _h(*p: float) -> float:
@@ -35,7 +36,7 @@ def test_chosen_split_by_hand():
     # feature 1 alone: the best threshold is 3.0 (1 | 5), gain 1 - 2 * (1/2) H(1/3, 2/3)
     t1 = Tree.fit(X[:, [1]], y, max_depth=1)
     assert t1.threshold[0] == pytest.approx(3.0)
-    gains = t1.node_gains()
+    gains = node_gains(t1)
     assert gains[0] == pytest.approx(1.0 - _h(1 / 3, 2 / 3))
 
 
@@ -161,4 +162,4 @@ def test_split_after_compaction_splits_the_chosen_leaf():
         assert d["feature"].shape == (tree.n_nodes,)  # every counted node is reachable
         Tree.from_dict(d)
     assert grown > 15
-    assert tree._compactions >= 1
+    assert tree.renumberings >= 1
