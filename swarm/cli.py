@@ -75,7 +75,7 @@ def _run_options() -> argparse.ArgumentParser:
     common.add_argument("--config", metavar="FILE", help="TOML config file ([agent], [forest], "
                         "[launch] tables; flags override it)")
     common.add_argument("--map", help="map name (see `swarm map list`) or random:SEED")
-    common.add_argument("--mode", help="blind, solo, exchange or oracle")
+    common.add_argument("--mode", help="blind, solo, exchange or oracle (see the README)")
     common.add_argument("--seed", type=int, help="seed of the run (robots derive their own)")
     common.add_argument("--time-limit", type=float, help="sim seconds before a robot gives up")
     common.add_argument("--pace", type=float, help="sim seconds per wall second at most "
@@ -161,7 +161,7 @@ def _run_agent(args: argparse.Namespace) -> int:
     agent_id = f"robot{cfg.robot}"
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    mesh = _mesh(args, agent_id) if cfg.mode == "exchange" else None
+    mesh = _mesh(args, agent_id) if cfg.how.shares else None
     recorder = (Recorder(args.rerun, args.recording_id or args.swarm_id, agent_id)
                 if args.rerun else None)
 
@@ -252,7 +252,7 @@ def _add_experiment_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quick", action="store_true", help="a small protocol that runs in minutes")
     p.add_argument("--maps", help="comma-separated map names (default: the 3 reference maps)")
     p.add_argument("--robots", help="comma-separated robot counts (default 2,3)")
-    p.add_argument("--modes", help="comma-separated modes (default blind,solo,exchange,oracle)")
+    p.add_argument("--modes", help="comma-separated modes (default: all four)")
     p.add_argument("--trials", type=int, help="trials of solo and exchange (default 25)")
     p.add_argument("--reference-trials", type=int,
                    help="trials of blind and oracle, which do not depend on the seed (default 1)")

@@ -27,7 +27,30 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
-MODES = ("blind", "solo", "exchange", "oracle")
+
+@dataclass(frozen=True)
+class Mode:
+    """How a robot of a run decides: whether it learns, shares what it learned, or plans on the
+    truth (the two references of the experiment do neither of the first two)."""
+
+    name: str
+    learns: bool
+    shares: bool
+    oracle: bool
+    about: str
+
+
+MODE_LIST = (
+    Mode("blind", False, False, False, "no learning: plans as if every cell were passable, "
+         "remembering only where it got stuck"),
+    Mode("solo", True, False, False, "learns, shares nothing"),
+    Mode("exchange", True, True, False, "learns and shares its fittest trees"),
+    Mode("oracle", False, False, True, "plans on the true passability: the best any learner "
+         "could do"),
+)
+MODES = tuple(m.name for m in MODE_LIST)
+MODE = {m.name: m for m in MODE_LIST}
+PLANNERS = ("astar",)  # swarm.agent.planner.PLANNERS: checked to agree by tests/agent
 
 
 class ConfigError(ValueError):
@@ -107,10 +130,12 @@ class AgentConfig(_Section):
     """One robot's run: which map and robot, how it learns and shares, and its limits."""
 
     section: ClassVar[str] = "agent"
-    choices: ClassVar[dict[str, tuple]] = {"mode": MODES}
+    choices: ClassVar[dict[str, tuple]] = {"mode": MODES, "planner": PLANNERS}
     positive: ClassVar[tuple[str, ...]] = (
         "time_limit", "share_period", "lag_bound", "replan_period", "checkpoint_period",
-        "telemetry_period", "goal_radius", "cruise_speed", "share_trees",
+        "telemetry_period", "goal_radius", "cruise_speed", "share_trees", "switch_gain",
+        "replan_change", "off_path", "surprise_period", "clock_period", "peer_wait",
+        "startup_wait", "progress_period", "forest_log_period", "risk_penalty", "blocked_above",
     )
 
     map: str = "bands"
@@ -126,8 +151,29 @@ class AgentConfig(_Section):
     lag_bound: float = 1.0             # never run more sim seconds ahead of the slowest live peer
     checkpoint_period: float = 5.0     # sim seconds between forest checkpoints
     telemetry_period: float = 0.5      # sim seconds between rerun logs
+    planner: str = "astar"             # how paths are planned (swarm.agent.planner.PLANNERS)
+    # how a robot plans on its belief
+    risk_penalty: float = 20.0         # crossing cost added per unit of the chance a cell is a wall
+    blocked_above: float = 0.5         # a cell more likely a wall than this is one
+    wall_clearance: float = 3.0        # extra cost of a cell that touches a wall
+    replan_change: float = 0.002       # share of cells whose cost changed by half that forces one
+    switch_gain: float = 0.2           # a changed belief swaps the path only for one this cheaper
+    off_path: float = 1.5              # metres off the planned path that force a replan
+    surprise_period: float = 0.5       # sim s between belief refreshes forced by surprises
+    # keeping in step with peers
+    clock_period: float = 0.1          # sim seconds between clock ticks sent to peers
+    startup_wait: float = 60.0         # wall seconds to wait for the expected peers to appear
+    peer_wait: float = 120.0           # wall seconds a live but silent peer may hold it back
+    # what it reports
+    progress_period: float = 10.0      # sim seconds between progress lines
+    forest_log_period: float = 1.0     # sim seconds between forest statistics logged to rerun
     pace: float = 0.0                  # sim s per wall s at most (0: as fast as it can)
     forest: dict[str, Any] = field(default_factory=dict)   # EvolutionaryForest hyperparameters
+
+    @property
+    def how(self) -> Mode:
+        """What this run's mode means."""
+        return MODE[self.mode]
 
     def forest_params(self) -> dict[str, Any]:
         """The robot's EvolutionaryForest keywords: ``ROBOT_FOREST`` overridden by ``forest``."""
@@ -135,6 +181,10 @@ class AgentConfig(_Section):
 
     def check(self) -> None:
         super().check()
+        if not (self.blocked_above <= 1 and math.isfinite(self.wall_clearance)
+                and self.wall_clearance >= 0):
+            raise ConfigError("agent.blocked_above: must be in (0, 1]; agent.wall_clearance: "
+                              ">= 0")
         if not (math.isfinite(self.pace) and self.pace >= 0):
             raise ConfigError(f"agent.pace: must be 0 (unpaced) or a positive number, "
                               f"got {self.pace!r}")

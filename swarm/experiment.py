@@ -22,9 +22,11 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from swarm.config import MODE_LIST, MODES
 from swarm.launch import launch
+from swarm.world.maps import load_map
 
-LEARNING = ("solo", "exchange")
+LEARNING = tuple(m.name for m in MODE_LIST if m.learns)
 TRIAL_TIMEOUT = 900.0       # wall seconds before a trial is stopped and recorded as failed
 
 
@@ -34,7 +36,7 @@ class Protocol:
 
     maps: tuple[str, ...] = ("bands", "islands", "corridor")
     robots: tuple[int, ...] = (2, 3)
-    modes: tuple[str, ...] = ("blind", "solo", "exchange", "oracle")
+    modes: tuple[str, ...] = MODES
     trials: int = 25
     reference_trials: int = 1
     seed: int = 0
@@ -81,13 +83,14 @@ def reduce_trial(trial: dict[str, Any], code: int, records: list[dict[str, Any]]
                 if r.get("status") in ("crashed", "missing", "terminated", "running")]
     if code != 0 and not failures:
         failures.append(f"launcher exit code {code}")
-    last = [r["goal_times"][-1] if r.get("finished") else time_limit for r in records]
+    task = load_map(trial["map"]).task.with_limits(time_limit=time_limit)
+    last = [task.robot_time(r.get("goal_times", []), bool(r.get("finished"))) for r in records]
     return {
         **trial,
         "status": "failed" if failures else "ok",
         "reason": "; ".join(failures),
         "finished": all(r.get("finished") for r in records) and not failures,
-        "exploration_time": max(last) if last else math.nan,
+        "exploration_time": task.exploration_time(last),
         "mean_robot_time": sum(last) / len(last) if last else math.nan,
         "wall_time": round(wall, 2),
         "per_robot": [{k: r.get(k) for k in ("robot", "status", "goal_times", "distance",

@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-MODE_ORDER = ("blind", "solo", "exchange", "oracle")
+from swarm.config import MODES
+
 MODE_COLOUR = {"blind": "#9e9e9e", "solo": "#4c72b0", "exchange": "#dd8452", "oracle": "#55a868"}
 BOOTSTRAP = 10_000
 
@@ -96,7 +97,7 @@ def gap_interval(solo: list[float], exchange: list[float], oracle: list[float],
 
 def table(rows: list[dict[str, Any]]) -> str:
     """The summary as Markdown."""
-    modes = [m for m in MODE_ORDER if any(m in r for r in rows)]
+    modes = [m for m in MODES if any(m in r for r in rows)]
     head = ["map", "robots", *[f"{m} (s)" for m in modes], "exchange vs solo",
             "p (Mann-Whitney U)", "gap to oracle closed (95% CI)", "trials (failed, unfinished)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -128,7 +129,7 @@ def plot_times(rows: list[dict[str, Any]], path: Path) -> None:
                              sharey=True)
     for ax, name in zip(axes[0], maps):
         sub = [r for r in rows if r["map"] == name]
-        modes = [m for m in MODE_ORDER if any(m in r for r in sub)]
+        modes = [m for m in MODES if any(m in r for r in sub)]
         width = 0.8 / max(len(modes), 1)
         for i, mode in enumerate(modes):
             xs = [j + (i - (len(modes) - 1) / 2) * width for j in range(len(sub))]
@@ -154,7 +155,7 @@ def plot_learning(records: list[dict[str, Any]], path: Path, step: float = 5.0) 
     fig, axes = plt.subplots(1, len(maps), figsize=(4.2 * len(maps), 3.4), squeeze=False,
                              sharey=True)
     for ax, name in zip(axes[0], maps):
-        for mode in MODE_ORDER:
+        for mode in MODES:
             curves = [c for r in records if r["map"] == name and r["mode"] == mode
                       and r["status"] == "ok" for c in r["accuracy"] if c]
             if not curves:

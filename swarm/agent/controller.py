@@ -1,4 +1,5 @@
-"""Path following for a differential drive: pure pursuit within the wheel limits, stuck detection.
+"""Path following for a differential drive: pure pursuit within the wheel limits, and getting
+unstuck (stuck detection, escape manoeuvres).
 
 >>> c = PathFollower(wheel_base=0.4, max_wheel_speed=1.0)
 >>> c.set_path([(0.0, 0.0), (5.0, 0.0)])
@@ -14,6 +15,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+ESCAPES = (((-0.5, -0.5), 5.0), ((-0.6, 0.6), 2.0), ((0.6, -0.6), 2.0))
+"""Escape manoeuvres (wheel speeds as shares of cruise speed, sim seconds at most): back off (it
+ends early once RECOVERY_DISTANCE away), then spin left, then spin right."""
+RECOVERY_DISTANCE = 0.3  # an escape ends this far (m) from where it began
+AGAIN_RADIUS = 0.5       # stuck within this (m) of the last place it got stuck: the next escape
 WINDOW = 16     # waypoints ahead searched for the nearest segment (paths are many cells long)
 TURN_SHARE = 0.6  # wheel speed of a turn on the spot, as a share of the maximum
 
@@ -53,7 +59,7 @@ class PathFollower:
         self._advance(x, y)
         tx, ty = self._target(x, y)
         heading = math.atan2(ty - y, tx - x)
-        alpha = (heading - yaw + math.pi) % (2 * math.pi) - math.pi
+        alpha = wrap_angle(heading - yaw)
         v = self.max_wheel_speed
         self._turning = abs(alpha) > (self.turn_done if self._turning else self.turn_in_place)
         if self._turning:
@@ -70,7 +76,7 @@ class PathFollower:
         """How far (m) the robot drives at full speed in the time it takes to turn on the spot
         from ``yaw`` to face (tx, ty), on ground that does not slow it."""
         heading = math.atan2(ty - y, tx - x)
-        turn = abs((heading - yaw + math.pi) % (2 * math.pi) - math.pi)
+        turn = abs(wrap_angle(heading - yaw))
         return turn * self.wheel_base / (2.0 * TURN_SHARE)
 
     def _advance(self, x: float, y: float) -> None:
@@ -87,6 +93,11 @@ class PathFollower:
             if math.hypot(px - x, py - y) >= self.lookahead:
                 return px, py
         return self._points[-1]
+
+
+def wrap_angle(angle: float) -> float:
+    """``angle`` (radians) in [-pi, pi)."""
+    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 def _segment_distances(path: list[tuple[float, float]], x: float, y: float) -> list[float]:
@@ -117,10 +128,54 @@ class StuckDetector:
     def update(self, time: float, x: float, y: float, yaw: float, commanding: bool) -> bool:
         a = self._anchor
         if (not commanding or a is None or math.hypot(x - a[1], y - a[2]) > self.radius
-                or abs((yaw - a[3] + math.pi) % (2 * math.pi) - math.pi) > self.turn):
+                or abs(wrap_angle(yaw - a[3])) > self.turn):
             self._anchor = (time, x, y, yaw)
             return False
         return time - a[0] >= self.patience
 
     def reset(self) -> None:
         self._anchor = None
+
+
+class Recovery:
+    """Getting free: stuck (:class:`StuckDetector`), or bumped while driving forward, the robot
+    runs an escape from :data:`ESCAPES` for its time or until RECOVERY_DISTANCE away. Bumped, it
+    backs off; stuck, it backs off too, and stuck again at the same spot it spins one way, then
+    the other (a robot wedged in a pocket may be freed by turning)."""
+
+    def __init__(self, cruise_speed: float) -> None:
+        self.cruise_speed = cruise_speed
+        self.detector = StuckDetector()
+        self.until = -1.0             # sim time the escape under way ends
+        self.origin = (0.0, 0.0)      # where it began
+        self.command = (0.0, 0.0)     # its wheel speeds
+        self.escapes = 0              # escapes in a row at one spot
+        self.last_stuck: tuple[float, float] | None = None
+
+    def active(self, t: float) -> bool:
+        return t < self.until
+
+    def update(self, t: float, x: float, y: float, yaw: float, bumped: bool,
+               command: tuple[float, float]) -> str | None:
+        """After a step driven by ``command``: "stuck" or "bump" when an escape starts (the
+        robot should replan), else None."""
+        forward = command[0] + command[1] > 0
+        moving = max(abs(command[0]), abs(command[1])) > 0.1
+        stuck = self.detector.update(t, x, y, yaw, moving)
+        if t >= self.until and (stuck or (bumped and forward)):
+            escape = self._next_escape(x, y) if stuck else ESCAPES[0]
+            self.until, self.origin = t + escape[1], (x, y)
+            self.command = tuple(self.cruise_speed * v for v in escape[0])
+            return "stuck" if stuck else "bump"
+        away = math.hypot(x - self.origin[0], y - self.origin[1])
+        if t < self.until and away >= RECOVERY_DISTANCE:
+            self.until = t
+        return None
+
+    def _next_escape(self, x: float, y: float) -> tuple[tuple[float, float], float]:
+        last = self.last_stuck
+        again = last is not None and math.hypot(x - last[0], y - last[1]) < AGAIN_RADIUS
+        self.escapes = self.escapes + 1 if again else 0
+        self.last_stuck = (round(x, 2), round(y, 2))  # as the record keeps it
+        self.detector.reset()
+        return ESCAPES[self.escapes % len(ESCAPES)]

@@ -20,32 +20,33 @@ from typing import Any
 
 import numpy as np
 
-from swarm.agent import checkpoint, truth
-from swarm.agent.controller import PathFollower, StuckDetector
+from swarm.agent import checkpoint
+from swarm.agent.controller import PathFollower, Recovery
 from swarm.agent.forest import EvolutionaryForest
-from swarm.agent.gossip import Gossip
-from swarm.agent.planner import NoPath, cell_costs, path_cost, plan, with_clearance
+from swarm.agent.gossip import Gossip, Lockstep
+from swarm.agent.planner import PLANNERS, cell_costs, route, with_clearance
 from swarm.agent.telemetry import NullRecorder
 from swarm.agent.tree import Tree, TreeFormatError
 from swarm.config import AgentConfig
 from swarm.world.labels import Labeler
+from swarm.world.task import belief_accuracy, oracle_costs
 from swarm.world.terrain import KP_CLASSES
 
-ESCAPES = (((-0.5, -0.5), 5.0), ((-0.6, 0.6), 2.0), ((0.6, -0.6), 2.0))
-"""Escape manoeuvres (wheel speeds as shares of cruise speed, sim seconds at most): back off (it
-ends early once RECOVERY_DISTANCE away), then spin left, then spin right."""
 MAX_STUCK_LOG = 50          # stuck events whose (t, x, y, yaw) the record keeps
-RECOVERY_DISTANCE = 0.3     # ... or until this far (m) from where it got stuck
-OFF_PATH = 1.5              # metres off the planned path that force a replan
-REPLAN_CHANGE = 0.002       # share of cells whose believed cost changed by half that forces one
-SWITCH_GAIN = 0.2           # a changed belief swaps the path only for one this much cheaper
-FOREST_LOG_PERIOD = 1.0     # sim seconds between forest statistics logged to rerun
-SURPRISE_PERIOD = 0.5       # sim seconds between belief refreshes forced by surprising samples
-CLOCK_PERIOD = 0.1          # sim seconds between clock ticks sent to peers
-PROGRESS_PERIOD = 10.0      # sim seconds between progress lines
-STARTUP_WAIT = 60.0         # wall seconds to wait for the expected peers to appear
-RETICK_WALL = 0.05          # wall seconds between repeats of its clock while it waits for peers
-PEER_WAIT = 120.0           # wall seconds a live but silent peer may hold this one back
+
+
+class Every:
+    """A sim-time schedule: due at ``start`` and then every ``period`` (on its grid, whenever the
+    check comes); with ``after_use``, next due ``period`` after it was last used instead."""
+
+    def __init__(self, period: float, start: float = 0.0, after_use: bool = False) -> None:
+        self.period, self.next, self.after_use = period, start, after_use
+
+    def due(self, t: float) -> bool:
+        if t < self.next:
+            return False
+        self.next = t + self.period if self.after_use else self.next + self.period
+        return True
 
 
 @dataclass
@@ -98,19 +99,20 @@ class Agent:
         self.cfg = cfg
         self.world = world
         self.map = world.map
-        self.gossip = gossip if cfg.mode == "exchange" else None
+        self.gossip = gossip if cfg.how.shares else None
         self.telemetry = recorder or NullRecorder()
         self.recording = recorder is not None
         self.out_dir = Path(out_dir) if out_dir else None
         self.expect_peers = expect_peers
         self.progress = progress or (lambda line: None)
         self.id = gossip.agent_id if gossip is not None else f"robot{cfg.robot}"
-        self.learns = cfg.mode in ("solo", "exchange")
+        self.learns = cfg.how.learns
         self.forest = EvolutionaryForest(seed=robot_seeds(cfg.seed, cfg.robot)[1],
                                          **cfg.forest_params())
         if resume:
             self._resume()
-        self.goals = [tuple(g) for g in self.map.goals[cfg.robot]]
+        self.task = self.map.task.with_limits(cfg.goal_radius, cfg.time_limit)
+        self.goals = self.task.goals[cfg.robot]
         self.record = Record(robot=cfg.robot, mode=cfg.mode, map=self.map.name, seed=cfg.seed,
                              goals=len(self.goals))
         rows, cols = self.map.shape
@@ -121,17 +123,27 @@ class Agent:
         self._measured = np.full(self.map.shape, np.nan)      # the class this robot measured
         self._believed = np.ones(self.map.shape)
         self._knowledge: tuple[int, ...] = ()      # what the belief was last computed from
-        self._next_forest_log = 0.0
-        self._escapes = 0                           # stuck again and again at one spot
         self._follower = PathFollower(wheel_base=world.wheel_base,
                                       max_wheel_speed=cfg.cruise_speed)
-        self._stuck = StuckDetector()
+        self._recovery = Recovery(cfg.cruise_speed)
         self._labeler = Labeler()
         self._costs = np.ones(self.map.shape)
+        self.planner = PLANNERS[cfg.planner]()
         self._path: list[tuple[int, int]] = []      # the cells of the path being followed
         self._seen_trees: set[str] = set()
         self._pending: list[dict[str, Any]] = []
-        self._members: set[str] = set()
+        self.lockstep = None if self.gossip is None else Lockstep(
+            self.gossip, cfg.lag_bound, cfg.clock_period, cfg.peer_wait,
+            on_change=self._membership_changed, stopped=lambda: self._stop)
+        self._goal = 0                              # the goal it is heading for
+        self._command = (0.0, 0.0)                  # the wheel speeds of the next step
+        self._xy = (0.0, 0.0)                       # where it was after the last step
+        self._every = {name: Every(period) for name, period in (
+            ("share", cfg.share_period), ("replan", cfg.replan_period),
+            ("telemetry", cfg.telemetry_period), ("checkpoint", cfg.checkpoint_period),
+            ("progress", cfg.progress_period))}
+        self._every["surprise"] = Every(cfg.surprise_period, after_use=True)
+        self._every["forest_log"] = Every(cfg.forest_log_period, after_use=True)
         self._stop = False
 
     # -- the loop ---------------------------------------------------------------------------
@@ -149,84 +161,89 @@ class Agent:
         return self.record
 
     def _run(self) -> None:
-        cfg = self.cfg
         obs = self.world.reset()
         self._telemetry_terrain()
-        self._wait_for_peers_to_join()
-        goal = 0
-        command = (0.0, 0.0)
-        recover_until, backed_from, recovery = -1.0, (obs.x, obs.y), (0.0, 0.0)
-        next_replan = next_share = next_clock = next_ckpt = next_log = next_progress = 0.0
-        next_surprise = 0.0
-        last_xy = (obs.x, obs.y)
+        if self.lockstep is not None and self.expect_peers > 0:
+            self.lockstep.join(self.expect_peers, self.cfg.startup_wait)
+        self._xy = (obs.x, obs.y)
         self._refresh_belief(obs.time)
-        self._replan(obs, goal, force=True)
+        self._replan(obs, force=True)
         paced_from = wallclock.monotonic()
-        while goal < len(self.goals) and obs.time < cfg.time_limit and not self._stop:
-            if self.gossip is not None and obs.time >= next_clock:
-                self.gossip.publish_clock(obs.time)
-                next_clock += CLOCK_PERIOD
-            self._keep_in_step(obs.time)
-            obs = self.world.step(command)
-            t = obs.time
-            if cfg.pace > 0:
-                wallclock.sleep(max(0.0, paced_from + t / cfg.pace - wallclock.monotonic()))
-            self.record.sim_time = t
-            self.record.distance += math.hypot(obs.x - last_xy[0], obs.y - last_xy[1])
-            last_xy = (obs.x, obs.y)
+        while (self._goal < len(self.goals) and obs.time < self.task.time_limit
+               and not self._stop):
+            if self.lockstep is not None:
+                self.lockstep.advance(obs.time, self.world.control_period)
+            obs = self.world.step(self._command)
+            if self.cfg.pace > 0:
+                wallclock.sleep(max(0.0, paced_from + obs.time / self.cfg.pace
+                                    - wallclock.monotonic()))
+            if self._tick(obs):
+                break
+        self._finish()
 
-            replan = force = False
-            surprised = self._learn(self._labeler.update(obs))
-            forward = command[0] + command[1] > 0
-            if obs.bump is not None:
-                surprised |= self._on_bump(obs.bump, t)
-            moving = max(abs(command[0]), abs(command[1])) > 0.1
-            stuck = self._stuck.update(t, obs.x, obs.y, obs.yaw, moving)
-            if t >= recover_until and (stuck or (obs.bump is not None and forward)):
-                escape = self._on_stuck(obs) if stuck else ESCAPES[0]
-                recover_until, backed_from = t + escape[1], (obs.x, obs.y)
-                recovery = tuple(cfg.cruise_speed * v for v in escape[0])
-                replan = force = True
-            elif t < recover_until and math.hypot(obs.x - backed_from[0],
-                                                  obs.y - backed_from[1]) >= RECOVERY_DISTANCE:
-                recover_until = t
-            if surprised and t >= next_surprise:
-                replan |= self._refresh_belief(t)
-                next_surprise = t + SURPRISE_PERIOD
-            gx, gy = self.goals[goal]
-            if math.hypot(obs.x - gx, obs.y - gy) <= cfg.goal_radius:
-                self.record.goal_times.append(round(t, 3))
-                self.telemetry.event(t, f"reached goal {goal + 1}/{len(self.goals)}")
-                goal += 1
-                if goal == len(self.goals):
-                    break
-                replan = force = True
-            if self.gossip is not None and t >= next_share:
-                self._share(t)
-                next_share += cfg.share_period
-            if t >= next_replan:
-                replan |= self._refresh_belief(t)
-                next_replan += cfg.replan_period
-            if t >= recover_until and self._follower.off_path > OFF_PATH:
-                replan = force = True
-            if replan:
-                self._replan(obs, goal, force)
-            if t < recover_until:
-                command = recovery
-            else:
-                command = self._follower.command(obs.x, obs.y, obs.yaw)
-            if t >= next_log:
-                self._telemetry_tick(obs)
-                next_log += cfg.telemetry_period
-            if t >= next_ckpt:
-                self._checkpoint()
-                next_ckpt += cfg.checkpoint_period
-            if t >= next_progress:
-                self.progress({"robot": cfg.robot, "t": round(t, 1), "goals": goal,
-                               "of": len(self.goals), "samples": self.record.samples,
-                               "adopted": self.record.trees_adopted})
-                next_progress += PROGRESS_PERIOD
-        self.record.finished = goal == len(self.goals)
+    def _tick(self, obs) -> bool:
+        """Everything a control period does after the world stepped; True at the last goal."""
+        t = obs.time
+        self.record.sim_time = t
+        self.record.distance += math.hypot(obs.x - self._xy[0], obs.y - self._xy[1])
+        self._xy = (obs.x, obs.y)
+        surprised = self._sense(obs)
+        replan = force = self._recover(obs)
+        if surprised and self._every["surprise"].due(t):
+            replan |= self._refresh_belief(t)
+        if self.task.reached(self.cfg.robot, self._goal, obs.x, obs.y):
+            if self._reach_goal(t):
+                return True
+            replan = force = True
+        if self.gossip is not None and self._every["share"].due(t):
+            self._share(t)
+        if self._every["replan"].due(t):
+            replan |= self._refresh_belief(t)
+        if not self._recovery.active(t) and self._follower.off_path > self.cfg.off_path:
+            replan = force = True
+        if replan:
+            self._replan(obs, force)
+        self._command = (self._recovery.command if self._recovery.active(t)
+                         else self._follower.command(obs.x, obs.y, obs.yaw))
+        self._report(obs)
+        return False
+
+    def _sense(self, obs) -> bool:
+        """Learn what it measured and what its bumper felt; True if something surprised it."""
+        surprised = self._learn(self._labeler.update(obs))
+        if obs.bump is not None:
+            surprised |= self._on_bump(obs.bump, obs.time)
+        return surprised
+
+    def _recover(self, obs) -> bool:
+        """Start an escape when stuck or bumped (True: replan), end one when it is free."""
+        started = self._recovery.update(obs.time, obs.x, obs.y, obs.yaw, obs.bump is not None,
+                                        self._command)
+        if started == "stuck":
+            self._on_stuck(obs)
+        return started is not None
+
+    def _reach_goal(self, t: float) -> bool:
+        """Note the goal reached; True if it was the last."""
+        self.record.goal_times.append(round(t, 3))
+        self.telemetry.event(t, f"reached goal {self._goal + 1}/{len(self.goals)}")
+        self._goal += 1
+        return self._goal == len(self.goals)
+
+    def _report(self, obs) -> None:
+        """Telemetry, checkpoint and progress line, each when due."""
+        t = obs.time
+        if self._every["telemetry"].due(t):
+            self._telemetry_tick(obs)
+        if self._every["checkpoint"].due(t):
+            self._checkpoint()
+        if self._every["progress"].due(t):
+            self.progress({"robot": self.cfg.robot, "t": round(t, 1), "goals": self._goal,
+                           "of": len(self.goals), "samples": self.record.samples,
+                           "adopted": self.record.trees_adopted})
+
+    def _finish(self) -> None:
+        self.record.finished = self._goal == len(self.goals)
         self.record.status = ("finished" if self.record.finished else
                               "terminated" if self._stop else "time_limit")
         # no last bundle at the finish: its time is off the share grid, so whether a peer got it
@@ -251,20 +268,14 @@ class Agent:
         self.forest.learn_many(self.world.features(cells), labels)
         return bool(np.any(self._believed[rows, cols] != labels))
 
-    def _on_stuck(self, obs) -> tuple[tuple[float, float], float]:
-        """Count it, and pick the escape: back off first; stuck again at the same spot, spin one
-        way, then the other (a robot wedged in a pocket may be freed by turning)."""
+    def _on_stuck(self, obs) -> None:
+        """Count it and keep where (the escape is the recovery's choice)."""
         self.record.stuck += 1
-        last = self.record.stuck_at[-1] if self.record.stuck_at else None
-        again = last is not None and math.hypot(obs.x - last[1], obs.y - last[2]) < 0.5
-        self._escapes = self._escapes + 1 if again else 0
         if len(self.record.stuck_at) < MAX_STUCK_LOG:
             self.record.stuck_at.append((round(obs.time, 2), round(obs.x, 2), round(obs.y, 2),
                                          round(obs.yaw, 2)))
-        self._stuck.reset()
-        escape = ESCAPES[self._escapes % len(ESCAPES)]
-        self.telemetry.event(obs.time, f"stuck at cell {tuple(obs.cell)}: escape {escape[0]}")
-        return escape
+        escape = self._recovery.command
+        self.telemetry.event(obs.time, f"stuck at cell {tuple(obs.cell)}: escape {escape}")
 
     def _on_bump(self, cell: tuple[int, int], t: float) -> bool:
         """A wall felt by the bumper: a class-0 sample, once per cell; True if it was news."""
@@ -282,8 +293,8 @@ class Agent:
             return False
         self._knowledge = knowledge
         previous = self._costs
-        if self.cfg.mode == "oracle":
-            self._costs = truth.oracle_costs(self.map)
+        if self.cfg.how.oracle:
+            self._costs = oracle_costs(self.map)
             believed = np.asarray(self.map.kp, dtype=float)
         elif self.learns and self.forest.n_seen > 0:
             proba = self._belief_proba()
@@ -293,20 +304,21 @@ class Agent:
             with np.errstate(divide="ignore"):
                 measured_cost = 1.0 / self._measured
             self._costs = np.where(known, measured_cost,
-                                   cell_costs(proba, self._kp).reshape(self.map.shape))
+                                   cell_costs(proba, self._kp, self.cfg.blocked_above,
+                                              self.cfg.risk_penalty).reshape(self.map.shape))
             self.telemetry.belief(t, (proba @ self._kp).reshape(self.map.shape))
         else:
             self._costs = np.ones(self.map.shape)
             believed = np.ones(self.map.shape)
         self._believed = believed
-        self._costs = with_clearance(np.where(self._blocked, np.inf, self._costs))
-        self.record.accuracy.append((round(t, 3), round(truth.belief_accuracy(self.map, believed),
-                                                       4)))
+        self._costs = with_clearance(np.where(self._blocked, np.inf, self._costs),
+                                     self.cfg.wall_clearance)
+        self.record.accuracy.append((round(t, 3), round(belief_accuracy(self.map, believed), 4)))
         walls = np.isinf(self._costs) != np.isinf(previous)
         with np.errstate(invalid="ignore"):
             ratio = self._costs / previous
         moved = np.isfinite(ratio) & ((ratio > 1.5) | (ratio < 1 / 1.5))
-        return bool(walls.any() or moved.mean() > REPLAN_CHANGE)
+        return bool(walls.any() or moved.mean() > self.cfg.replan_change)
 
     def _belief_proba(self) -> np.ndarray:
         """P(class) of every cell, columns in KP_CLASSES order (unseen classes get 0)."""
@@ -318,34 +330,26 @@ class Agent:
 
     # -- planning -------------------------------------------------------------------------
 
-    def _replan(self, obs, goal: int, force: bool) -> None:
+    def _replan(self, obs, force: bool) -> None:
         """Plan to the goal on the current costs. Unless ``force``d (a new goal, stuck, off the
         path), keep the current path while it is passable and the new one, with the time to turn
-        onto it, is not ``SWITCH_GAIN`` cheaper: a belief that shifts a little at every learned
+        onto it, is not ``switch_gain`` cheaper: a belief that shifts a little at every learned
         sample or adopted tree would otherwise swap between near-equal routes and leave the robot
         dithering between them, and on slow ground each turn on the spot is slow too."""
+        goal = self._goal
         if goal >= len(self.goals):
             return
         start = tuple(int(v) for v in obs.cell)
         target = tuple(int(v) for v in self.map.cell_of(np.array(self.goals[goal])))
-        costs = self._costs.copy()
-        costs[target] = min(costs[target], 50.0) if np.isfinite(costs[target]) else 50.0
-        for attempt in (costs, np.where(np.isinf(costs) & ~self._blocked, 100.0, costs),
-                        np.where(np.isinf(costs), 100.0, costs)):
-            try:
-                cells = plan(attempt, start, target)
-                break
-            except NoPath:
-                continue
-        else:
-            cells = [start, target]
+        cells, attempt = route(self.planner, self._costs, self._blocked, start, target,
+                               again=not force)
         if not force and self._path:
             near = int(np.argmin([max(abs(r - start[0]), abs(c - start[1]))
                                   for r, c in self._path]))
             kept = [start] + self._path[near:]
-            keep = path_cost(attempt, kept) + self._turn_cost(obs, kept, attempt)
-            switch = path_cost(attempt, cells) + self._turn_cost(obs, cells, attempt)
-            if keep * (1.0 - SWITCH_GAIN) <= switch:
+            keep = self.planner.cost(attempt, kept) + self._turn_cost(obs, kept, attempt)
+            switch = self.planner.cost(attempt, cells) + self._turn_cost(obs, cells, attempt)
+            if keep * (1.0 - self.cfg.switch_gain) <= switch:
                 return
         self.record.replans += 1
         self._path = cells
@@ -357,7 +361,7 @@ class Agent:
 
     def _turn_cost(self, obs, cells: list[tuple[int, int]], costs: np.ndarray) -> float:
         """The time to turn on the spot toward ``cells`` (their third cell), in the units of
-        :func:`path_cost`, at the believed cost of the cell the robot is in."""
+        :meth:`Planner.cost`, at the believed cost of the cell the robot is in."""
         if len(cells) < 2:
             return 0.0
         r, c = cells[min(2, len(cells) - 1)]
@@ -373,8 +377,7 @@ class Agent:
         """Send the fittest trees, wait until every live peer has reached ``t``, adopt theirs."""
         if self.learns:
             self._publish(t)
-        self.gossip.publish_clock(t)
-        self._wait_until(lambda clocks: all(c >= t for c in clocks), t)
+        self.lockstep.meet(t)
         self._pending += self.gossip.take_trees()
         # adopt what peers sent one share period ago, in an order fixed by the offers: a bundle
         # sent at this very instant may still be on its way while the peer's clock is here, and
@@ -433,59 +436,11 @@ class Agent:
             self.record.adoptions.append((round(t, 3), round(wallclock.time(), 3)))
             self.telemetry.event(t, f"adopted a tree from {offer.get('origin')}")
 
-    def _wait_for_peers_to_join(self) -> None:
-        if self.gossip is None or self.expect_peers <= 0:
-            return
-        deadline = wallclock.monotonic() + STARTUP_WAIT
-        while len(self.gossip.peers()) < self.expect_peers and wallclock.monotonic() < deadline:
-            wallclock.sleep(0.01)
-
-    def _keep_in_step(self, t: float) -> None:
-        """Never run more than ``lag_bound`` sim seconds ahead of the slowest live peer."""
-        if self.gossip is None:
-            return
-        ahead = t + self.world.control_period - self.cfg.lag_bound
-        self._wait_until(lambda clocks: all(c >= ahead for c in clocks), t)
-
-    def _wait_until(self, ready: Callable[[list[float]], bool], t: float) -> None:
-        """Block until ``ready(clocks of the live peers)``; a peer that leaves stops counting.
-
-        While waiting it repeats its own clock (``t``): a peer that joined or came back since the
-        last tick would otherwise never hear it, and each would wait for the other."""
-        deadline = None
-        next_tick = wallclock.monotonic() + RETICK_WALL
-        while True:
-            clocks = self.gossip.peer_clocks()
-            members = self.gossip.peers()
-            if members != self._members:
-                self._membership_changed(members, t)
-            # a member not heard yet (just joined or back) holds this one back, but has no lag
-            live = [clocks.get(p, 0.0) for p in members]
-            heard = [clocks[p] for p in members if p in clocks]
-            if heard:
-                self.record.max_lag = max(self.record.max_lag, t - min(heard))
-            if ready(live) or self._stop:
-                return
-            now = wallclock.monotonic()
-            deadline = deadline or now + PEER_WAIT
-            if now > deadline:
-                self.record.peer_waits += 1
-                return
-            if now >= next_tick:
-                self.gossip.publish_clock(t)
-                next_tick = now + RETICK_WALL
-            wallclock.sleep(0.0005)
-
-    def _membership_changed(self, members: set[str], t: float) -> None:
-        """Note who joined and who left, in the record and as a progress line."""
-        for change, peers in (("joined", members - self._members),
-                              ("left", self._members - members)):
-            for peer in sorted(peers):
-                self._peer(peer)[change].append(round(t, 3))
-                self.telemetry.event(t, f"{peer} {change}")
-                self.progress({"robot": self.cfg.robot, "t": round(t, 2), "peer": peer,
-                               "event": change})
-        self._members = set(members)
+    def _membership_changed(self, peer: str, change: str, t: float) -> None:
+        """A peer ``joined`` or ``left``: in the record, the telemetry and a progress line."""
+        self._peer(peer)[change].append(round(t, 3))
+        self.telemetry.event(t, f"{peer} {change}")
+        self.progress({"robot": self.cfg.robot, "t": round(t, 2), "peer": peer, "event": change})
 
     # -- persistence, telemetry -----------------------------------------------------------
 
@@ -508,6 +463,9 @@ class Agent:
             self.forest = EvolutionaryForest.from_state(checkpoint.load(path))
 
     def _save(self) -> None:
+        if self.lockstep is not None:
+            self.record.max_lag = self.lockstep.max_lag
+            self.record.peer_waits = self.lockstep.peer_waits
         if self.out_dir is None:
             return
         if self.learns and self.record.status != "running":
@@ -525,9 +483,8 @@ class Agent:
         self.telemetry.pose(obs.time, obs.x, obs.y, obs.yaw)
         if self.gossip is not None:
             self.gossip.publish_pose(obs.time, obs.x, obs.y, obs.yaw)
-        if not (self.learns and self.recording) or obs.time < self._next_forest_log:
+        if not (self.learns and self.recording) or not self._every["forest_log"].due(obs.time):
             return
-        self._next_forest_log = obs.time + FOREST_LOG_PERIOD
         stats = self.forest.stats()
         if stats:
             fitness = [s["fitness"] for s in stats]

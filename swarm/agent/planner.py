@@ -1,11 +1,13 @@
-"""A* over the map's grid, on what the robot believes about passability.
+"""Planning over the map's grid, on what the robot believes about passability.
 
 The cost of a cell is the time to cross it at the passability the belief expects there; cells
-believed impassable are walls. Before any learning the belief is optimistic (every cell Kp = 1).
+believed impassable are walls (the cost model of :mod:`swarm.world.grid`). Before any learning the
+belief is optimistic (every cell Kp = 1). A :class:`Planner` plans, costs and replans paths;
+:class:`AStar` is the first, chosen by ``[agent] planner = "astar"`` (see :data:`PLANNERS`).
 
 >>> import numpy as np
 >>> cost = np.ones((5, 5)); cost[1:4, 2] = np.inf          # a wall with gaps at both ends
->>> path = plan(cost, (2, 0), (2, 4))
+>>> path = AStar().plan(cost, (2, 0), (2, 4))
 >>> path[0], path[-1], all(np.isfinite(cost[r, c]) for r, c in path)
 ((2, 0), (2, 4), True)
 """
@@ -14,12 +16,15 @@ from __future__ import annotations
 
 import heapq
 import math
+from typing import Protocol
 
 import numpy as np
 
-SQRT2 = math.sqrt(2.0)
-_NEIGHBOURS = ((-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
-               (-1, -1, SQRT2), (-1, 1, SQRT2), (1, -1, SQRT2), (1, 1, SQRT2))
+from swarm.world.grid import MOVES, SQRT2, dilate, path_cost
+
+Cell = tuple[int, int]
+GOAL_COST_CAP = 50.0  # the goal cell costs at most this: a goal believed slow or walled is a goal
+THROUGH_WALL = 100.0  # what crossing a wall costs when no path avoids one
 
 
 class NoPath(Exception):
@@ -48,16 +53,59 @@ def cell_costs(
 def with_clearance(cost: np.ndarray, penalty: float = 3.0) -> np.ndarray:
     """``cost`` with ``penalty`` added to every passable cell that touches a wall (8-neighbours),
     so that paths keep off walls where there is room and squeeze past them only where not."""
-    wall = np.pad(~np.isfinite(cost), 1)
-    rows, cols = cost.shape
-    near = np.zeros(cost.shape, dtype=bool)
-    for dr in (0, 1, 2):
-        for dc in (0, 1, 2):
-            near |= wall[dr:dr + rows, dc:dc + cols]
+    near = dilate(~np.isfinite(cost))
     return np.where(near & np.isfinite(cost), cost + penalty, cost)
 
 
-def plan(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> list[tuple[int, int]]:
+class Planner(Protocol):
+    """What the agent needs of a planner. A stateful one (D* Lite, say) keeps its search between
+    :meth:`replan` calls to the same goal; costs may change between them."""
+
+    def plan(self, cost: np.ndarray, start: Cell, goal: Cell) -> list[Cell]:
+        """The cheapest path of cells from ``start`` to ``goal`` (both included), or NoPath."""
+
+    def replan(self, cost: np.ndarray, start: Cell, goal: Cell) -> list[Cell]:
+        """:meth:`plan` again toward the same goal after ``cost`` or the start changed."""
+
+    def cost(self, cost: np.ndarray, path: list[Cell]) -> float:
+        """What ``path`` costs on ``cost``, in the units :meth:`plan` minimises."""
+
+
+class AStar:
+    """A* over 8-connected cells (:func:`a_star`); stateless, so a replan is a plan."""
+
+    def plan(self, cost: np.ndarray, start: Cell, goal: Cell) -> list[Cell]:
+        return a_star(cost, start, goal)
+
+    replan = plan
+
+    def cost(self, cost: np.ndarray, path: list[Cell]) -> float:
+        return path_cost(cost, path)
+
+
+PLANNERS: dict[str, type] = {"astar": AStar}
+"""Planners by their ``[agent] planner`` name."""
+
+
+def route(planner: Planner, cost: np.ndarray, felt: np.ndarray, start: Cell, goal: Cell,
+          again: bool = False) -> tuple[list[Cell], np.ndarray]:
+    """A path to ``goal`` and the costs it was planned on: on ``cost`` (the goal cell capped at
+    GOAL_COST_CAP); if walled off, through walls only believed (not ``felt`` by the bumper) at
+    THROUGH_WALL; then through any wall; at last the straight step. ``again``: a replan."""
+    cost = cost.copy()
+    cost[goal] = min(cost[goal], GOAL_COST_CAP) if np.isfinite(cost[goal]) else GOAL_COST_CAP
+    search = planner.replan if again else planner.plan
+    attempts = (cost, np.where(np.isinf(cost) & ~felt, THROUGH_WALL, cost),
+                np.where(np.isinf(cost), THROUGH_WALL, cost))
+    for attempt in attempts:
+        try:
+            return search(attempt, start, goal), attempt
+        except NoPath:
+            continue
+    return [start, goal], attempts[-1]
+
+
+def a_star(cost: np.ndarray, start: Cell, goal: Cell) -> list[Cell]:
     """Cheapest 8-connected path of cells from ``start`` to ``goal`` (both included).
 
     A step costs its length (1 or sqrt 2 cells) times the mean cost of the two cells; a diagonal
@@ -80,7 +128,7 @@ def plan(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> lis
     width = cols + 2
     costs = np.pad(c, 1).ravel().tolist()
     walls = np.pad(~free, 1, constant_values=True).ravel().tolist()
-    steps = [(dr * width + dq, dr * width, dq, length) for dr, dq, length in _NEIGHBOURS]
+    steps = [(dr * width + dq, dr * width, dq, length) for dr, dq, length in MOVES]
     source, target = (sr + 1) * width + sc + 1, (gr + 1) * width + gc + 1
     best = [math.inf] * len(costs)
     best[source] = 0.0
@@ -110,12 +158,3 @@ def plan(cost: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> lis
                 parent[there] = here
                 heapq.heappush(frontier, (ng + heuristic[there], ng, there))
     raise NoPath(f"no path from {start} to {goal} through cells believed passable")
-
-
-def path_cost(cost: np.ndarray, path: list[tuple[int, int]]) -> float:
-    """The cost :func:`plan` assigns to ``path`` on ``cost`` (inf if it crosses a wall)."""
-    total = 0.0
-    for (r, q), (nr, nq) in zip(path, path[1:], strict=False):
-        length = SQRT2 if (r != nr and q != nq) else 1.0
-        total += length * 0.5 * (cost[r, q] + cost[nr, nq])
-    return total

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm.world.grid import MOVES, path_cost
 from swarm.world.maps import N_ROBOTS, Map, flood_fill, from_types
 from swarm.world.terrain import KP_CLASSES, LOOK_NOISE, TYPE_INDEX, TYPE_KP, look
 
@@ -49,10 +50,10 @@ def check_map(m: Map) -> None:
     assert np.array_equal(m.kp, TYPE_KP[m.types]), "kp disagrees with the terrain types"
     assert np.all(np.isfinite(m.height)) and np.all(np.isfinite(m.appearance))
     assert np.all(m.kp[[0, -1], :] == 0) and np.all(m.kp[:, [0, -1]] == 0), "map is not walled"
-    assert len(m.starts) == N_ROBOTS and len(m.goals) == N_ROBOTS
-    start_cells = m.cell_of(np.array([s[:2] for s in m.starts]))
+    assert len(m.task.starts) == N_ROBOTS and len(m.task.goals) == N_ROBOTS
+    start_cells = m.cell_of(np.array([s[:2] for s in m.task.starts]))
     assert np.all(m.traversable[start_cells[:, 0], start_cells[:, 1]]), "a start is not clear"
-    for i, (start, goals) in enumerate(zip(start_cells, m.goals, strict=True)):
+    for i, (start, goals) in enumerate(zip(start_cells, m.task.goals, strict=True)):
         assert len(goals) >= 1
         reach = flood_fill(m.traversable, start[None])
         gc = m.cell_of(np.array(goals))
@@ -137,9 +138,6 @@ def stump_accuracy(X: np.ndarray, y: np.ndarray, X_test: np.ndarray, y_test: np.
 
 # ---------------------------------------------------------------- does knowing Kp pay off?
 
-_MOVES = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)]
-
-
 def time_to_goal(m: Map, kp: np.ndarray, goal: tuple[int, int], speed: float = 1.0) -> np.ndarray:
     """Least crossing time (s) from every traversable cell to ``goal`` over 8-connected moves, when
     ground of passability ``kp`` is crossed at ``kp * speed`` (inf where unreachable)."""
@@ -154,10 +152,10 @@ def time_to_goal(m: Map, kp: np.ndarray, goal: tuple[int, int], speed: float = 1
     while True:
         pad[1:-1, 1:-1] = t
         new = t.copy()
-        for dr, dc in _MOVES:
+        for dr, dc, length in MOVES:  # the step cost of swarm.world.grid.path_cost
             nb = pad[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
             nslow = spad[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
-            new = np.minimum(new, nb + np.hypot(dr, dc) * 0.5 * (slow + nslow))
+            new = np.minimum(new, nb + length * 0.5 * (slow + nslow))
         new[~ok] = np.inf
         if np.array_equal(new, t):
             return t
@@ -170,17 +168,15 @@ def _descend(field: np.ndarray, start: tuple[int, int]) -> list[tuple[int, int]]
     rows, cols = field.shape
     while field[cell] > 0:
         r, c = cell
-        nbs = [(r + dr, c + dc) for dr, dc in _MOVES if 0 <= r + dr < rows and 0 <= c + dc < cols]
+        nbs = [(r + dr, c + dc) for dr, dc, _ in MOVES if 0 <= r + dr < rows and 0 <= c + dc < cols]
         cell = min(nbs, key=lambda rc: field[rc])
         path.append(cell)
     return path
 
 
 def _path_time(m: Map, path: list[tuple[int, int]]) -> float:
-    cells = np.array(path)
-    kp = m.kp[cells[:, 0], cells[:, 1]]
-    step = np.hypot(*np.diff(cells, axis=0).T) * m.cell_size
-    return float(np.sum(step * 0.5 * (1 / kp[:-1] + 1 / kp[1:])))
+    with np.errstate(divide="ignore"):
+        return float(path_cost(1.0 / m.kp, path)) * m.cell_size
 
 
 def knowledge_payoff(m: Map) -> tuple[float, float]:
@@ -191,7 +187,7 @@ def knowledge_payoff(m: Map) -> tuple[float, float]:
     """
     blind = oracle = 0.0
     flat = np.ones(m.shape)
-    for start, goals in zip(m.starts, m.goals, strict=True):
+    for start, goals in zip(m.task.starts, m.task.goals, strict=True):
         cell = tuple(int(v) for v in m.cell_of(np.array(start[:2])))
         for g in goals:
             gc = tuple(int(v) for v in m.cell_of(np.array(g)))

@@ -7,11 +7,13 @@ firm, slow or a wall; each quarter of the map decides which kinds its slow groun
 (``REGION_GROUND``). Robots start in the corners, each on a pad in a moat of a ground of its own
 (``HOME_GROUND``) inside a clearing, and tour the other quarters clockwise, so that each robot first
 learns a different ground and later meets ground that another robot learned first.
-Starts and goals are checked reachable through passable cells with a margin for the robot's size.
-Everything is built with numpy arrays from fixed seeds: the same name gives the same map.
+Starts and goals (the map's :class:`~swarm.world.task.Task`) are checked reachable through
+passable cells with a margin for the robot's size. Everything is built with numpy arrays from fixed
+seeds: the same name gives the same map. A reference map registers itself with
+:func:`reference_map` on its layout function.
 
 >>> m = load_map("bands")
->>> m.shape, m.cell_size, len(m.starts), len(m.goals[0])
+>>> m.shape, m.cell_size, m.task.n_robots, len(m.task.goals[0])
 ((80, 80), 0.5, 8, 3)
 >>> m.cell_of(np.array([[-20.0, -20.0], [19.9, 0.1]])).tolist()
 [[0, 0], [40, 79]]
@@ -24,6 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from swarm.world.grid import dilate, erode
+from swarm.world.task import Task
 from swarm.world.terrain import (
     FEATURE_NAMES,
     RAISED_HEIGHT,
@@ -55,8 +59,8 @@ class Map:
     kp: np.ndarray
     height: np.ndarray
     appearance: np.ndarray
-    starts: list[tuple[float, float, float]]
-    goals: list[list[tuple[float, float]]]
+    task: Task
+    """Where robots start and which goals they visit (the limits are the run's)."""
     feature_names: tuple[str, ...] = FEATURE_NAMES
     seed: int = 0
     traversable: np.ndarray = field(default=None, repr=False)
@@ -118,31 +122,14 @@ def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], sigma: float
     return (smooth - smooth.mean()) / (smooth.std() + 1e-12)
 
 
-def _neighbours_all(mask: np.ndarray) -> np.ndarray:
-    """True where the cell and its 8 neighbours are all True (outside the grid counts False)."""
-    p = np.pad(mask, 1, constant_values=False)
-    out = np.ones_like(mask)
-    rows, cols = mask.shape
-    for dr in (0, 1, 2):
-        for dc in (0, 1, 2):
-            out &= p[dr : dr + rows, dc : dc + cols]
-    return out
-
-
 def flood_fill(mask: np.ndarray, seeds: np.ndarray) -> np.ndarray:
     """Cells of ``mask`` 8-connected to any of the ``seeds`` (n, 2) cells, by repeated dilation."""
     reached = np.zeros_like(mask)
     seeds = np.asarray(seeds).reshape(-1, 2)
     reached[seeds[:, 0], seeds[:, 1]] = True
     reached &= mask
-    rows, cols = mask.shape
     while True:
-        p = np.pad(reached, 1, constant_values=False)
-        grown = reached.copy()
-        for dr in (0, 1, 2):
-            for dc in (0, 1, 2):
-                grown |= p[dr : dr + rows, dc : dc + cols]
-        grown &= mask
+        grown = dilate(reached) & mask
         if np.array_equal(grown, reached):
             return reached
         reached = grown
@@ -150,10 +137,36 @@ def flood_fill(mask: np.ndarray, seeds: np.ndarray) -> np.ndarray:
 
 def traversable_mask(kp: np.ndarray) -> np.ndarray:
     """Cells the robot's centre can occupy: Kp > 0 here and in all 8 neighbours (robot margin)."""
-    return _neighbours_all(kp > 0)
+    return erode(kp > 0)
 
 
 # ---------------------------------------------------------------- terrain layouts
+
+Layout = Callable[[np.random.Generator, int], np.ndarray]
+"""A layout draws an n x n grid of terrain type indices from a generator."""
+
+
+@dataclass(frozen=True)
+class Reference:
+    description: str
+    layout: Layout
+    seed: int
+
+
+REFERENCE_MAPS: dict[str, Reference] = {}
+"""The reference maps by name, in the order they registered."""
+
+
+def reference_map(name: str, description: str, seed: int) -> Callable[[Layout], Layout]:
+    """Register the decorated layout as the reference map ``name`` (built from ``seed``)."""
+
+    def register(layout: Layout) -> Layout:
+        if name in REFERENCE_MAPS:
+            raise ValueError(f"map {name!r} is registered twice")
+        REFERENCE_MAPS[name] = Reference(description, layout, seed)
+        return layout
+
+    return register
 
 
 def _background(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -168,6 +181,7 @@ def _pick(noise: np.ndarray, a: str, b: str) -> np.ndarray:
     return np.where(noise > 0, _T[a], _T[b])
 
 
+@reference_map("bands", "four bands of slow ground and walls across the map, with gaps", seed=11)
 def _layout_bands(rng: np.random.Generator, n: int) -> np.ndarray:
     """Bands across the map (slow ground, a wall, slower and slow ground) each with a few gaps;
     the quarters then decide the kinds of slow ground, as for every layout."""
@@ -193,6 +207,7 @@ def _layout_bands(rng: np.random.Generator, n: int) -> np.ndarray:
     return types
 
 
+@reference_map("islands", "islands of slow ground and walls scattered over a meadow", seed=12)
 def _layout_islands(rng: np.random.Generator, n: int) -> np.ndarray:
     """Islands of slow ground and walls scattered over a meadow."""
     types = _background(rng, n)
@@ -206,6 +221,8 @@ def _layout_islands(rng: np.random.Generator, n: int) -> np.ndarray:
     return types
 
 
+@reference_map("corridor", "a plain of slow ground crossed by one winding corridor of firm ground",
+               seed=13)
 def _layout_corridor(rng: np.random.Generator, n: int) -> np.ndarray:
     """A plain of slow ground with patches and outcrops, crossed by a winding firm corridor."""
     x, y = _grid(n)
@@ -334,9 +351,7 @@ def _heights(types: np.ndarray) -> np.ndarray:
     return np.where(TYPE_KP[types] == 0.0, RAISED_HEIGHT, 0.0)
 
 
-def _build(
-    name: str, description: str, layout: Callable[[np.random.Generator, int], np.ndarray], seed: int
-) -> Map:
+def _build(name: str, description: str, layout: Layout, seed: int) -> Map:
     """A map from a layout: its slow ground by quarter, the starts' clearings, a rock border,
     generated starts and goals."""
     n = int(round(SIZE_M / CELL_SIZE))
@@ -388,28 +403,14 @@ def from_types(
         kp=kp,
         height=height,
         appearance=appearance,
-        starts=list(starts),
-        goals=[list(g) for g in goals],
+        task=Task(starts=tuple(starts), goals=tuple(tuple(g) for g in goals)),
         seed=seed,
         traversable=traversable,
     )
 
 
-_REFERENCE: dict[str, tuple[str, Callable[[np.random.Generator, int], np.ndarray], int]] = {
-    "bands": ("four bands of slow ground and walls across the map, with gaps", _layout_bands, 11),
-    "islands": (
-        "islands of slow ground and walls scattered over a meadow",
-        _layout_islands,
-        12,
-    ),
-    "corridor": (
-        "a plain of slow ground crossed by one winding corridor of firm ground",
-        _layout_corridor,
-        13,
-    ),
-}
-MAP_NAMES: tuple[str, ...] = tuple(_REFERENCE)
-MAP_DESCRIPTIONS: dict[str, str] = {k: v[0] for k, v in _REFERENCE.items()}
+MAP_NAMES: tuple[str, ...] = tuple(REFERENCE_MAPS)
+MAP_DESCRIPTIONS: dict[str, str] = {k: v.description for k, v in REFERENCE_MAPS.items()}
 _cache: dict[str, Map] = {}
 
 
@@ -425,10 +426,10 @@ def random_map(seed: int) -> Map:
 
 def load_map(name: str) -> Map:
     """A reference map by name, or ``random:SEED``; UnknownMapError lists the known names."""
-    if name in _REFERENCE:
+    if name in REFERENCE_MAPS:
         if name not in _cache:
-            desc, layout, seed = _REFERENCE[name]
-            _cache[name] = _build(name, desc, layout, seed)
+            ref = REFERENCE_MAPS[name]
+            _cache[name] = _build(name, ref.description, ref.layout, ref.seed)
         return _cache[name]
     if name.startswith("random:"):
         try:

@@ -54,7 +54,7 @@ def _marks(panel: np.ndarray, m: Map, scale: int) -> None:
         return row, col
 
     radius = max(2.0, 1.2 * scale)
-    for i, (start, goals) in enumerate(zip(m.starts, m.goals, strict=True)):
+    for i, (start, goals) in enumerate(zip(m.task.starts, m.task.goals, strict=True)):
         colour = ROBOT_COLOURS[i % len(ROBOT_COLOURS)]
         r, c = pix(start[0], start[1])
         panel[(np.abs(yy - r) <= radius) & (np.abs(xx - c) <= radius)] = colour

@@ -205,7 +205,7 @@ def build_model(m: Map) -> mujoco.MjModel:
 
 
 class World:
-    """One robot on one map. ``start`` is an index into ``map.starts`` or an (x, y, yaw)."""
+    """One robot on one map. ``start`` is an index into ``map.task.starts`` or an (x, y, yaw)."""
 
     control_period = CONTROL_PERIOD
     wheel_radius = WHEEL_RADIUS
@@ -216,7 +216,7 @@ class World:
     def __init__(self, map: Map, start: int | tuple[float, float, float] = 0, seed: int = 0):
         self.map = map
         if isinstance(start, int | np.integer):
-            start = map.starts[int(start)]
+            start = map.task.starts[int(start)]
         self.start = tuple(float(v) for v in start)
         self.seed = seed
         self.model = build_model(map)

@@ -5,7 +5,9 @@ import itertools
 import numpy as np
 import pytest
 
-from swarm.agent.planner import NoPath, cell_costs, path_cost, plan, with_clearance
+from swarm.agent.planner import NoPath, cell_costs, with_clearance
+from swarm.agent.planner import a_star as plan
+from swarm.world.grid import path_cost
 
 KP = np.array([0.0, 0.1, 0.5, 1.0])
 
@@ -109,3 +111,21 @@ def test_clearance_keeps_paths_off_walls_where_there_is_room():
     assert np.isinf(padded[4, 5])
     path = plan(padded, (4, 0), (4, 11))
     assert all(padded[r, c] == 1.0 for r, c in path[1:-1] if c in range(3, 9))
+
+
+def test_every_configurable_planner_exists_and_plans_a_route():
+    from swarm.agent.planner import PLANNERS, route
+    from swarm.config import PLANNERS as CONFIGURABLE
+
+    assert tuple(PLANNERS) == CONFIGURABLE
+    cost = np.ones((5, 5))
+    cost[:, 2] = np.inf                                   # a wall across the whole grid
+    felt = np.zeros((5, 5), dtype=bool)
+    for name in CONFIGURABLE:
+        planner = PLANNERS[name]()
+        cells, used = route(planner, cost, felt, (2, 0), (2, 4))
+        assert cells[0] == (2, 0) and cells[-1] == (2, 4)
+        assert planner.cost(used, cells) < np.inf          # through the believed wall
+        felt[:, 2] = True                                  # a wall the bumper felt: any wall
+        cells, used = route(planner, cost, felt, (2, 0), (2, 4))
+        assert cells[-1] == (2, 4) and used[2, 2] == 100.0

@@ -3,6 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from swarm.world import maps
 from swarm.world.check import check_map
 from swarm.world.maps import (
     HOME_GROUND,
@@ -35,17 +36,21 @@ def test_reference_names():
     assert MAP_NAMES == ("bands", "islands", "corridor")
 
 
-def test_maps_are_deterministic():
-    from swarm.world import maps
-
-    a = load_map("islands")
+@pytest.mark.parametrize("name", [*maps.REFERENCE_MAPS, "random:5"])
+def test_every_registered_map_is_deterministic(name):
+    a = load_map(name)
     maps._cache.clear()
-    b = load_map("islands")
+    b = load_map(name)
     assert a is not b
-    for attr in ("types", "kp", "height", "appearance"):
+    for attr in ("types", "kp", "height", "appearance", "traversable"):
         assert np.array_equal(getattr(a, attr), getattr(b, attr))
-    assert a.starts == b.starts and a.goals == b.goals
-    assert load_map("random:5").goals == random_map(5).goals
+    assert a.task == b.task
+
+
+def test_a_map_registers_once():
+    with pytest.raises(ValueError, match="registered twice"):
+        maps.reference_map("bands", "again", seed=1)(lambda rng, n: None)
+    assert tuple(maps.REFERENCE_MAPS) == MAP_NAMES
 
 
 def test_random_maps_differ():
@@ -70,7 +75,7 @@ def _quarter(x: float, y: float) -> int:
 @pytest.mark.parametrize("name", MAP_NAMES)
 def test_each_robot_tours_the_other_quarters_clockwise(name):
     m = load_map(name)
-    for i, (start, goals) in enumerate(zip(m.starts, m.goals, strict=True)):
+    for i, (start, goals) in enumerate(zip(m.task.starts, m.task.goals, strict=True)):
         home = HOME_REGION[i]
         assert _quarter(*start[:2]) == home
         assert [_quarter(*g) for g in goals] == [(home + k) % 4 for k in (1, 2, 3)]
@@ -80,7 +85,7 @@ def test_each_robot_tours_the_other_quarters_clockwise(name):
 def test_every_start_is_a_pad_in_a_moat_of_its_home_ground(name):
     m = load_map(name)
     angles = np.linspace(0, 2 * np.pi, 16, endpoint=False)
-    for i, (x, y, _) in enumerate(m.starts):
+    for i, (x, y, _) in enumerate(m.task.starts):
         home = TYPE_INDEX[HOME_GROUND[HOME_REGION[i]]]
         ring = np.stack([x + 2.5 * np.cos(angles), y + 2.5 * np.sin(angles)], axis=1)
         cells = m.cell_of(ring)

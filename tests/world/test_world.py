@@ -133,7 +133,7 @@ def test_features_noisy_around_appearance():
 
 def test_start_as_pose_and_exposed_parts():
     m = load_map("corridor")
-    x, y, yaw = m.starts[3]
+    x, y, yaw = m.task.starts[3]
     w = World(m, (x, y, yaw + 0.3), seed=0)
     obs = w.reset()
     assert obs.yaw == pytest.approx(yaw + 0.3, abs=0.01)
