@@ -23,8 +23,8 @@ Exchange (:meth:`adopt`): a tree from elsewhere is scored by the same fitness ru
 samples; if it enters, it brings its own samples and takes each recent sample with chance
 ``k / n_trees``, as it would have as a member, so that it also knows this learner's ground.
 
-Features are named. ``learn_one(x: dict, y)`` takes names from the dict keys; a missing feature is
-NaN internally and goes right at every split on it; a new name is added to the forest and to each
+Features are named. ``learn_one(x: dict, y)`` takes names from the dict keys (whatever their
+order: the same samples give the same forest); a missing feature is NaN internally and goes right at every split on it; a new name is added to the forest and to each
 tree's feature subset with probability ``feature_fraction``. Batch methods take arrays whose
 column ``j`` is the feature ``feature_names[j]`` (``str(j)`` when ``feature_names`` is None), so a
 tree learned by one forest works in any other forest fed the same columns. ``classes_`` lists the
@@ -199,6 +199,13 @@ class EvolutionaryForest:
         self._cache = SplitCache(P, self._res, self._builder)
 
     # ------------------------------------------------------------ parameters
+    @classmethod
+    def _unit_test_params(cls) -> list[dict[str, Any]]:
+        """Keyword sets of small instances for the conformance checks."""
+        return [{}, {"n_trees": 6, "k": 2, "reservoir_size": 64},
+                {"n_trees": 8, "k": 4, "mutation_period": 1, "min_samples_leaf": 3,
+                 "feature_fraction": 1.0, "class_quorum": 0.5, "recombination_period": 10}]
+
     def get_params(self) -> dict[str, Any]:
         """The constructor's keywords and their values."""
         names = inspect.signature(type(self).__init__).parameters
@@ -296,8 +303,8 @@ class EvolutionaryForest:
             raise ValueError(f"feature values must be numbers: {exc}") from None
         if not all(map(math.isfinite, values)):
             raise ValueError("features must be finite (found NaN or infinity)")
-        if learn:
-            self._add_features(names)
+        if learn:  # a dict's key order means nothing: new names are taken in sorted order
+            self._add_features(sorted(names))
         row = [math.nan] * len(self._features)
         fidx = self._fidx
         for name, v in zip(names, values, strict=True):

@@ -1,17 +1,17 @@
-"""The tree and the forest pass the same learner conformance check."""
+"""The tree and the forest pass the same learner conformance checks, one test id per check."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from swarm.agent.checks import check_learner
+from swarm.agent.checks import yield_checks
 from swarm.agent.forest import EvolutionaryForest
 from swarm.agent.tree import Tree
 
 
 class FittedTree:
-    """A batch learner around ``Tree.fit`` (refits on everything seen) for the check."""
+    """A batch learner around ``Tree.fit`` (refits on everything seen) for the checks."""
 
     def __init__(self, seed: int = 0, tree: Tree | None = None):
         self.seed = seed
@@ -41,16 +41,16 @@ class FittedTree:
         return cls(tree=Tree.from_dict(d))
 
 
-@pytest.mark.parametrize(
-    "factory",
-    [
-        pytest.param(lambda seed: FittedTree(seed), id="tree"),
-        pytest.param(lambda seed: EvolutionaryForest(seed=seed), id="forest"),
-        pytest.param(
-            lambda seed: EvolutionaryForest(seed=seed, n_trees=6, k=2, reservoir_size=64),
-            id="small-forest",
-        ),
-    ],
-)
-def test_check_learner(factory):
-    check_learner(factory)
+def _learners():
+    yield "tree", FittedTree
+    for q, params in enumerate(EvolutionaryForest._unit_test_params()):
+        yield f"forest{q}", lambda seed, params=params: EvolutionaryForest(seed=seed, **params)
+
+
+CASES = [pytest.param(factory, check, id=f"{name}:{check.__name__}")
+         for name, factory in _learners() for check in yield_checks(factory)]
+
+
+@pytest.mark.parametrize("factory, check", CASES)
+def test_learner_conformance(factory, check):
+    check(factory)
