@@ -24,8 +24,9 @@ samples; if it enters, it brings its own samples and takes each recent sample wi
 ``k / n_trees``, as it would have as a member, so that it also knows this learner's ground.
 
 Features are named. ``learn_one(x: dict, y)`` takes names from the dict keys (whatever their
-order: the same samples give the same forest); a missing feature is NaN internally and goes right at every split on it; a new name is added to the forest and to each
-tree's feature subset with probability ``feature_fraction``. Batch methods take arrays whose
+order: the same samples give the same forest); a missing feature is NaN internally and goes right
+at every split on it; a new name is added to the forest and to each tree's feature subset with
+probability ``feature_fraction``. Batch methods take arrays whose
 column ``j`` is the feature ``feature_names[j]`` (``str(j)`` when ``feature_names`` is None), so a
 tree learned by one forest works in any other forest fed the same columns. ``classes_`` lists the
 labels in order of first appearance: the columns of ``predict_proba_many``.
