@@ -115,19 +115,11 @@ class Agent:
         self.goals = self.task.goals[cfg.robot]
         self.record = Record(robot=cfg.robot, mode=cfg.mode, map=self.map.name, seed=cfg.seed,
                              goals=len(self.goals))
-        rows, cols = self.map.shape
-        self._cells = np.stack(np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij"),
-                               axis=-1).reshape(-1, 2)
-        self._kp = np.asarray(KP_CLASSES, dtype=float)
-        self._blocked = np.zeros(self.map.shape, dtype=bool)
-        self._measured = np.full(self.map.shape, np.nan)      # the class this robot measured
-        self._believed = np.ones(self.map.shape)
-        self._knowledge: tuple[int, ...] = ()      # what the belief was last computed from
+        self._init_belief()
         self._follower = PathFollower(wheel_base=world.wheel_base,
                                       max_wheel_speed=cfg.cruise_speed)
         self._recovery = Recovery(cfg.cruise_speed)
         self._labeler = Labeler()
-        self._costs = np.ones(self.map.shape)
         self.planner = PLANNERS[cfg.planner]()
         self._path: list[tuple[int, int]] = []      # the cells of the path being followed
         self._seen_trees: set[str] = set()
@@ -135,6 +127,12 @@ class Agent:
         self.lockstep = None if self.gossip is None else Lockstep(
             self.gossip, cfg.lag_bound, cfg.clock_period, cfg.peer_wait,
             on_change=self._membership_changed, stopped=lambda: self._stop)
+        self._init_loop()
+        self._stop = False
+
+    def _init_loop(self) -> None:
+        """The loop's state: the goal, the next command, where it was, and its timers."""
+        cfg = self.cfg
         self._goal = 0                              # the goal it is heading for
         self._command = (0.0, 0.0)                  # the wheel speeds of the next step
         self._xy = (0.0, 0.0)                       # where it was after the last step
@@ -144,7 +142,18 @@ class Agent:
             ("progress", cfg.progress_period))}
         self._every["surprise"] = Every(cfg.surprise_period, after_use=True)
         self._every["forest_log"] = Every(cfg.forest_log_period, after_use=True)
-        self._stop = False
+
+    def _init_belief(self) -> None:
+        """What it knows of the map before it moves: nothing measured, every cell passable."""
+        rows, cols = self.map.shape
+        self._cells = np.stack(np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij"),
+                               axis=-1).reshape(-1, 2)
+        self._kp = np.asarray(KP_CLASSES, dtype=float)
+        self._blocked = np.zeros(self.map.shape, dtype=bool)  # felt by the bumper
+        self._measured = np.full(self.map.shape, np.nan)      # the class this robot measured
+        self._believed = np.ones(self.map.shape)
+        self._knowledge: tuple[int, ...] = ()      # what the belief was last computed from
+        self._costs = np.ones(self.map.shape)
 
     # -- the loop ---------------------------------------------------------------------------
 

@@ -134,10 +134,7 @@ def a_star(cost: np.ndarray, start: Cell, goal: Cell) -> list[Cell]:
     best[source] = 0.0
     parent = [-1] * len(costs)
     frontier = [(0.0, 0.0, source)]
-    # the octile distance to the goal at the cheapest cell cost, for every padded cell
-    dy, dx = np.abs(np.arange(rows + 2) - 1 - gr), np.abs(np.arange(width) - 1 - gc)
-    far, near = np.maximum.outer(dy, dx), np.minimum.outer(dy, dx)
-    heuristic = (floor * (far + (SQRT2 - 1.0) * near)).ravel().tolist()
+    heuristic = _octile(rows + 2, width, goal, floor)
     while frontier:
         _, g, here = heapq.heappop(frontier)
         if here == target:
@@ -158,3 +155,11 @@ def a_star(cost: np.ndarray, start: Cell, goal: Cell) -> list[Cell]:
                 parent[there] = here
                 heapq.heappush(frontier, (ng + heuristic[there], ng, there))
     raise NoPath(f"no path from {start} to {goal} through cells believed passable")
+
+
+def _octile(rows: int, width: int, goal: Cell, floor: float) -> list[float]:
+    """The octile distance to ``goal`` at the cheapest cell cost ``floor``, for every cell of the
+    padded grid (``rows`` x ``width``, flat)."""
+    dy, dx = np.abs(np.arange(rows) - 1 - goal[0]), np.abs(np.arange(width) - 1 - goal[1])
+    far, near = np.maximum.outer(dy, dx), np.minimum.outer(dy, dx)
+    return (floor * (far + (SQRT2 - 1.0) * near)).ravel().tolist()

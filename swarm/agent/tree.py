@@ -400,53 +400,15 @@ class Tree:
     @classmethod
     def from_dict(cls, d: Any) -> Tree:
         """Rebuild a tree from ``to_dict`` data; ``TreeFormatError`` on anything malformed."""
-        if not isinstance(d, dict):
-            raise TreeFormatError(f"a tree is a dict, got {type(d).__name__}")
-        keys = {"features", "classes", "feature", "threshold", "left", "right", "counts"}
-        missing = keys - set(d)
-        if missing:
-            raise TreeFormatError(f"missing keys: {sorted(missing)}")
-        features, classes = d["features"], d["classes"]
-        if not isinstance(features, list | tuple) or not all(isinstance(f, str) for f in features):
-            raise TreeFormatError("'features' must be a list of str")
-        if len(set(features)) != len(features):
-            raise TreeFormatError("'features' has duplicates")
-        if not isinstance(classes, list | tuple):
-            raise TreeFormatError("'classes' must be a list")
-        try:
-            classes = [check_label(c) for c in classes]
-        except ValueError as exc:
-            raise TreeFormatError(f"'classes': {exc}") from None
-        if len(set(classes)) != len(classes):
-            raise TreeFormatError("'classes' has duplicates")
+        features, classes = _names(d)
         feature = _int_array(d["feature"], "feature")
         left = _int_array(d["left"], "left")
         right = _int_array(d["right"], "right")
         threshold = _float_array(d["threshold"], "threshold")
         counts = _float_array(d["counts"], "counts")
         n = feature.shape[0]
-        if n < 1 or n % 2 == 0:
-            raise TreeFormatError(f"a binary tree has an odd number of nodes >= 1, got {n}")
-        for name, a in (("threshold", threshold), ("left", left), ("right", right)):
-            if a.shape != (n,):
-                raise TreeFormatError(f"'{name}' must have shape ({n},), got {a.shape}")
-        if counts.shape != (n, len(classes)):
-            shape = (n, len(classes))
-            raise TreeFormatError(f"'counts' must have shape {shape}, got {counts.shape}")
-        if (counts < 0).any():
-            raise TreeFormatError("'counts' must be >= 0")
+        _check_nodes(n, len(features), len(classes), feature, threshold, left, right, counts)
         leaf = feature == -1
-        if ((feature < -1) | (feature >= len(features))).any():
-            raise TreeFormatError("'feature' index out of range")
-        if not np.array_equal(leaf, left == -1) or not np.array_equal(leaf, right == -1):
-            raise TreeFormatError("a node is a leaf iff feature, left and right are all -1")
-        idx = np.arange(n)
-        kids_ok = (left > idx) & (right > idx) & (left < n) & (right < n) & (left != right)
-        if not kids_ok[~leaf].all():
-            raise TreeFormatError("child indices must be greater than their parent's and < n")
-        parents = np.bincount(np.concatenate([left[~leaf], right[~leaf]]), minlength=n)
-        if parents[0] != 0 or not (parents[1:] == 1).all():
-            raise TreeFormatError("every node but the root must have exactly one parent")
         tree = cls(features, classes, capacity=n)
         tree._feature[:] = feature
         tree._threshold[:] = np.where(leaf, 0.0, threshold)
@@ -501,6 +463,55 @@ class Tree:
             f"Tree(features={len(self.features)}, classes={self.classes!r}, "
             f"nodes={self.n_nodes}, depth={self.depth})"
         )
+
+
+def _names(d: Any) -> tuple[list[str], list[Any]]:
+    """The feature names and classes of tree data, checked."""
+    if not isinstance(d, dict):
+        raise TreeFormatError(f"a tree is a dict, got {type(d).__name__}")
+    keys = {"features", "classes", "feature", "threshold", "left", "right", "counts"}
+    missing = keys - set(d)
+    if missing:
+        raise TreeFormatError(f"missing keys: {sorted(missing)}")
+    features, classes = d["features"], d["classes"]
+    if not isinstance(features, list | tuple) or not all(isinstance(f, str) for f in features):
+        raise TreeFormatError("'features' must be a list of str")
+    if len(set(features)) != len(features):
+        raise TreeFormatError("'features' has duplicates")
+    if not isinstance(classes, list | tuple):
+        raise TreeFormatError("'classes' must be a list")
+    try:
+        classes = [check_label(c) for c in classes]
+    except ValueError as exc:
+        raise TreeFormatError(f"'classes': {exc}") from None
+    if len(set(classes)) != len(classes):
+        raise TreeFormatError("'classes' has duplicates")
+    return list(features), classes
+
+
+def _check_nodes(n, n_features, n_classes, feature, threshold, left, right, counts) -> None:
+    """The node arrays of tree data make one binary tree, parents before children."""
+    if n < 1 or n % 2 == 0:
+        raise TreeFormatError(f"a binary tree has an odd number of nodes >= 1, got {n}")
+    for name, a in (("threshold", threshold), ("left", left), ("right", right)):
+        if a.shape != (n,):
+            raise TreeFormatError(f"'{name}' must have shape ({n},), got {a.shape}")
+    if counts.shape != (n, n_classes):
+        raise TreeFormatError(f"'counts' must have shape {(n, n_classes)}, got {counts.shape}")
+    if (counts < 0).any():
+        raise TreeFormatError("'counts' must be >= 0")
+    leaf = feature == -1
+    if ((feature < -1) | (feature >= n_features)).any():
+        raise TreeFormatError("'feature' index out of range")
+    if not np.array_equal(leaf, left == -1) or not np.array_equal(leaf, right == -1):
+        raise TreeFormatError("a node is a leaf iff feature, left and right are all -1")
+    idx = np.arange(n)
+    kids_ok = (left > idx) & (right > idx) & (left < n) & (right < n) & (left != right)
+    if not kids_ok[~leaf].all():
+        raise TreeFormatError("child indices must be greater than their parent's and < n")
+    parents = np.bincount(np.concatenate([left[~leaf], right[~leaf]]), minlength=n)
+    if parents[0] != 0 or not (parents[1:] == 1).all():
+        raise TreeFormatError("every node but the root must have exactly one parent")
 
 
 def _int_array(value: Any, name: str) -> np.ndarray:
