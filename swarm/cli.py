@@ -115,7 +115,7 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     common = _run_options()
 
     agent = sub.add_parser("agent", parents=[common], help="run one robot (one process)")
-    agent.add_argument("--robot", type=int, help="robot index 0..7: its start and goals")
+    agent.add_argument("--robot", type=int, help="robot index 0..63: its start and goals")
     agent.add_argument("--swarm-id", default="local", help="swarm this robot belongs to")
     agent.add_argument("--zenoh-mode", choices=("peer", "client"),
                        help="default: the mode in --zenoh-config, else peer")
@@ -277,7 +277,7 @@ def _run_experiment(args: argparse.Namespace) -> int:
                "reference_trials": args.reference_trials, "seed": args.seed,
                "time_limit": args.time_limit, "config": args.config}
     protocol = dataclasses.replace(base, **{k: v for k, v in changes.items() if v is not None})
-    from swarm.config import MODES
+    from swarm.config import MAX_ROBOTS, MODES
 
     for name in protocol.maps:
         _check_map(name)
@@ -286,8 +286,8 @@ def _run_experiment(args: argparse.Namespace) -> int:
         raise CliError(f"unknown mode {bad[0]!r} (known: {', '.join(MODES)})")
     if protocol.trials < 1 or protocol.reference_trials < 1 or protocol.time_limit <= 0:
         raise CliError("--trials and --reference-trials must be >= 1, --time-limit > 0")
-    if any(not 1 <= n <= 8 for n in protocol.robots):
-        raise CliError("--robots: each count must be 1..8")
+    if any(not 1 <= n <= MAX_ROBOTS for n in protocol.robots):
+        raise CliError(f"--robots: each count must be 1..{MAX_ROBOTS}")
     if args.jobs is not None and args.jobs < 1:
         raise CliError("--jobs must be >= 1")
     out = Path(args.out)

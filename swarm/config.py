@@ -49,6 +49,7 @@ MODE_LIST = (
          "could do"),
 )
 MODES = tuple(m.name for m in MODE_LIST)
+MAX_ROBOTS = 64  # swarm.world.maps.MAX_ROBOTS: checked to agree by tests/world
 MODE = {m.name: m for m in MODE_LIST}
 PLANNERS = ("astar",)  # swarm.agent.planner.PLANNERS: checked to agree by tests/agent
 
@@ -188,8 +189,8 @@ class AgentConfig(_Section):
         if not (math.isfinite(self.pace) and self.pace >= 0):
             raise ConfigError(f"agent.pace: must be 0 (unpaced) or a positive number, "
                               f"got {self.pace!r}")
-        if not 0 <= self.robot < 8:
-            raise ConfigError(f"agent.robot: must be 0..7, got {self.robot}")
+        if not 0 <= self.robot < MAX_ROBOTS:
+            raise ConfigError(f"agent.robot: must be 0..{MAX_ROBOTS - 1}, got {self.robot}")
 
 
 @dataclass(frozen=True)
@@ -206,8 +207,9 @@ class LaunchConfig(_Section):
 
     def check(self) -> None:
         super().check()
-        if not 1 <= self.robots <= 8:
-            raise ConfigError(f"launch.robots: must be 1..8, got {self.robots}")
+        if not 1 <= self.robots <= MAX_ROBOTS:
+            raise ConfigError(f"launch.robots: must be 1..{MAX_ROBOTS} (the starts a map has), "
+                              f"got {self.robots}")
 
 
 SECTIONS = (AgentConfig, LaunchConfig)

@@ -14,7 +14,7 @@ from swarm.cli import main
     (["nonsense"], "invalid choice: 'nonsense'"),
     (["agent", "--mode", "psychic"], "agent.mode: 'psychic' is not one of"),
     (["launch", "--map", "atlantis"], "unknown map 'atlantis'"),
-    (["launch", "-n", "12"], "launch.robots: must be 1..8"),
+    (["launch", "-n", "65"], "launch.robots: must be 1..64"),
     (["config", "show", "--time-limit", "-5"], "agent.time_limit: must be a positive number"),
     (["experiment", "--robots", "2,x"], "--robots: expected comma-separated integers"),
     (["experiment", "--modes", "solo,psychic"], "unknown mode 'psychic'"),

@@ -27,7 +27,7 @@ def test_file_values_and_forest_table(tmp_path):
     ('[agent]\nmode = "x"\n', "agent.mode"),
     ('[agent]\ntime_limit = -1\n', "agent.time_limit: must be a positive number"),
     ('[agent]\ntime_limit = "soon"\n', "agent.time_limit: expected float"),
-    ('[agent]\nrobot = 9\n', "agent.robot"),
+    ('[agent]\nrobot = 64\n', "agent.robot"),
     ('[agent]\npace = -1\n', "agent.pace"),
     ('[agent]\nspeed = 1\n', "unknown key 'speed'"),
     ('[launch]\nrobots = 0\n', "launch.robots"),

@@ -111,7 +111,7 @@ class Agent:
                                          **cfg.forest_params())
         if resume:
             self._resume()
-        self.task = self.map.task.with_limits(cfg.goal_radius, cfg.time_limit)
+        self.task = self.map.task_for(cfg.robot + 1).with_limits(cfg.goal_radius, cfg.time_limit)
         self.goals = self.task.goals[cfg.robot]
         self.record = Record(robot=cfg.robot, mode=cfg.mode, map=self.map.name, seed=cfg.seed,
                              goals=len(self.goals))

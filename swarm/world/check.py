@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from swarm.world.grid import MOVES, path_cost
-from swarm.world.maps import N_ROBOTS, Map, flood_fill, from_types
+from swarm.world.maps import MAX_ROBOTS, N_ROBOTS, Map, flood_fill, from_types
 from swarm.world.terrain import KP_CLASSES, LOOK_NOISE, TYPE_INDEX, TYPE_KP, look
 
 # ---------------------------------------------------------------- small test maps
@@ -51,11 +51,13 @@ def check_map(m: Map) -> None:
     assert np.all(np.isfinite(m.height)) and np.all(np.isfinite(m.appearance))
     assert np.all(m.kp[[0, -1], :] == 0) and np.all(m.kp[:, [0, -1]] == 0), "map is not walled"
     assert len(m.task.starts) == N_ROBOTS and len(m.task.goals) == N_ROBOTS
-    start_cells = m.cell_of(np.array([s[:2] for s in m.task.starts]))
+    task = m.task_for(MAX_ROBOTS)
+    start_cells = m.cell_of(np.array([s[:2] for s in task.starts]))
     assert np.all(m.traversable[start_cells[:, 0], start_cells[:, 1]]), "a start is not clear"
-    for i, (start, goals) in enumerate(zip(start_cells, m.task.goals, strict=True)):
+    reach = flood_fill(m.traversable, start_cells[:N_ROBOTS])
+    for i, (start, goals) in enumerate(zip(start_cells, task.goals, strict=True)):
         assert len(goals) >= 1
-        reach = flood_fill(m.traversable, start[None])
+        assert reach[tuple(start)], f"robot {i}: its start is cut off"
         gc = m.cell_of(np.array(goals))
         assert np.all(m.in_bounds(gc))
         assert np.all(reach[gc[:, 0], gc[:, 1]]), f"robot {i}: a goal is unreachable"

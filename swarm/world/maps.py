@@ -21,6 +21,7 @@ seeds: the same name gives the same map. A reference map registers itself with
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -63,6 +64,8 @@ class Map:
     """Where robots start and which goals they visit (the limits are the run's)."""
     feature_names: tuple[str, ...] = FEATURE_NAMES
     seed: int = 0
+    tours: bool = True
+    """Whether the goals were drawn (one tour of the quarters per robot) rather than given."""
     traversable: np.ndarray = field(default=None, repr=False)
     """Cells whose centre the robot can occupy: Kp > 0 with all 8 neighbours Kp > 0."""
 
@@ -89,6 +92,29 @@ class Map:
         x = self.origin[0] + (cols + 0.5) * self.cell_size
         y = self.origin[1] + (rows + 0.5) * self.cell_size
         return np.stack([x, y], axis=-1)
+
+    def task_for(self, n: int) -> Task:
+        """The task of a swarm of ``n`` robots (1..MAX_ROBOTS). The first ones have the map's own
+        starts and goals; each robot beyond them starts beside one of those starts (in turn,
+        ``_extra_start``) and tours the other quarters as its neighbour does, on goals of its
+        own drawn from the map's seed and its index (given goals: its neighbour's)."""
+        if not 1 <= n <= MAX_ROBOTS:
+            raise ValueError(f"a map has tasks for 1 to {MAX_ROBOTS} robots, not {n}")
+        base = self.task
+        starts, goals = list(base.starts[:n]), list(base.goals[:n])
+        spots = None
+        for i in range(base.n_robots, n):
+            k, j = divmod(i, base.n_robots)
+            starts.append(_extra_start(base.starts[j], k))
+            if not self.tours:
+                goals.append(base.goals[j])
+                continue
+            if spots is None:
+                cells = self.cell_of(np.array([st[:2] for st in base.starts]))
+                spots = _goal_spots(flood_fill(self.traversable, cells), self.kp)
+            rng = np.random.default_rng([self.seed, i])
+            goals.append(_tour(rng, HOME_REGION[j % len(HOME_REGION)], spots))
+        return dataclasses.replace(base, starts=tuple(starts), goals=tuple(goals))
 
     def in_bounds(self, cells: np.ndarray) -> np.ndarray:
         """Whether each (row, col) of ``cells`` (..., 2) lies on the map."""
@@ -262,6 +288,10 @@ two, patch by patch)."""
 HOME_REGION = (0, 2, 1, 3, 0, 2, 1, 3)
 """The quarter each robot starts in: robots 0 and 1 in opposite corners, 2 and 3 in the others."""
 N_ROBOTS = len(HOME_REGION)
+"""Robots with a start and a moat of their own; robots N_ROBOTS and up start beside them."""
+MAX_ROBOTS = 8 * N_ROBOTS
+"""The most robots a map gives a task to (seven more on a ring around each start)."""
+EXTRA_RING = 0.75  # m from a start: where the robots beside it start
 HOME_GROUND = ("mud", "sand", "marsh", "scrub")
 """The ground of the moat around the starts of each quarter."""
 PAD_RADIUS = 1.5
@@ -314,32 +344,53 @@ def _themed(rng: np.random.Generator, types: np.ndarray) -> np.ndarray:
     return out
 
 
-def _goals(
-    rng: np.random.Generator, m_types: np.ndarray, reachable: np.ndarray, kp: np.ndarray
-) -> list[list[tuple[float, float]]]:
-    """Three goals a robot, one in each other quarter, clockwise from its own: robots that start
-    in different quarters visit each quarter at different times, so what one robot learned first
-    is ahead of another (a goal is on firm ground, 3 m inside its quarter, away from the starts)."""
-    n = m_types.shape[0]
-    x, y = _grid(n)
+def _goal_spots(reachable: np.ndarray, kp: np.ndarray) -> list[np.ndarray]:
+    """Per quarter, the (x, y) of the cells a goal may be on: firm ground (else any) 3 m inside
+    the quarter, reachable, away from the starts' clearings."""
+    x, y = _grid(reachable.shape[0])
     margin = 3.0
     inside = (np.abs(x) > margin) & (np.abs(y) > margin) & (np.abs(x) < 18) & (np.abs(y) < 18)
     quarter = _region(x, y, (np.zeros_like(x), np.zeros_like(y)))
     away = np.ones_like(reachable)
     for sx, sy, _ in _starts():
         away &= np.hypot(x - sx, y - sy) > CLEAR_RADIUS + 1.0
-    goals: list[list[tuple[float, float]]] = []
-    for home in HOME_REGION:
-        tour = []
-        for step in range(1, len(_SIGNS)):
-            region = inside & away & (quarter == (home + step) % 4) & reachable
-            cand = np.argwhere(region & (kp >= 1.0))
-            if len(cand) == 0:
-                cand = np.argwhere(region)
-            r, c = cand[rng.integers(len(cand))]
-            tour.append((float(x[r, c]), float(y[r, c])))
-        goals.append(tour)
-    return goals
+    cells = []
+    for q in range(len(_SIGNS)):
+        region = inside & away & (quarter == q) & reachable
+        cand = np.argwhere(region & (kp >= 1.0))
+        cand = cand if len(cand) else np.argwhere(region)
+        cells.append(np.stack([x[cand[:, 0], cand[:, 1]], y[cand[:, 0], cand[:, 1]]], axis=1))
+    return cells
+
+
+def _tour(
+    rng: np.random.Generator, home: int, spots: list[np.ndarray]
+) -> list[tuple[float, float]]:
+    """Three goals, one in each quarter but ``home``, clockwise from it: robots that start in
+    different quarters visit each quarter at different times, so what one robot learned first is
+    ahead of another."""
+    tour = []
+    for step in range(1, len(_SIGNS)):
+        cand = spots[(home + step) % 4]
+        gx, gy = cand[rng.integers(len(cand))]
+        tour.append((float(gx), float(gy)))
+    return tour
+
+
+def _goals(
+    rng: np.random.Generator, reachable: np.ndarray, kp: np.ndarray
+) -> list[list[tuple[float, float]]]:
+    """A tour (:func:`_tour`) for each of the eight starts."""
+    spots = _goal_spots(reachable, kp)
+    return [_tour(rng, home, spots) for home in HOME_REGION]
+
+
+def _extra_start(start: tuple[float, float, float], k: int) -> tuple[float, float, float]:
+    """The k-th (1..7) start beside ``start``, on a ring around it inside its pad (robots do not
+    meet in one world: each agent simulates only its own robot)."""
+    angle = start[2] + 2.0 * np.pi * (k - 1) / 7
+    return (start[0] + EXTRA_RING * float(np.cos(angle)),
+            start[1] + EXTRA_RING * float(np.sin(angle)), start[2])
 
 
 # ---------------------------------------------------------------- building
@@ -388,8 +439,9 @@ def from_types(
     start_xy = np.array([s[:2] for s in starts])
     start_cells = np.floor((start_xy - origin) / cell_size).astype(int)[:, ::-1]
     reachable = flood_fill(traversable, start_cells)
-    if goals is None:
-        goals = _goals(rng, types, reachable, kp)
+    tours = goals is None
+    if tours:
+        goals = _goals(rng, reachable, kp)
     appearance = sample_appearance(types, rng)
     height = _heights(types)
     for a in (types, kp, appearance, traversable, height):
@@ -405,6 +457,7 @@ def from_types(
         appearance=appearance,
         task=Task(starts=tuple(starts), goals=tuple(tuple(g) for g in goals)),
         seed=seed,
+        tours=tours,
         traversable=traversable,
     )
 

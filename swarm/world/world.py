@@ -216,7 +216,7 @@ class World:
     def __init__(self, map: Map, start: int | tuple[float, float, float] = 0, seed: int = 0):
         self.map = map
         if isinstance(start, int | np.integer):
-            start = map.task.starts[int(start)]
+            start = map.task_for(int(start) + 1).starts[int(start)]
         self.start = tuple(float(v) for v in start)
         self.seed = seed
         self.model = build_model(map)

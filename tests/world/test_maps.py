@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -122,3 +124,24 @@ def test_knowing_kp_pays_off(name):
 
     blind, oracle = knowledge_payoff(load_map(name))
     assert blind > 1.5 * oracle, (blind, oracle)
+
+
+def test_tasks_for_any_swarm_size_keep_each_robots_task():
+    from swarm.config import MAX_ROBOTS
+
+    assert maps.MAX_ROBOTS == MAX_ROBOTS
+    m = load_map("islands")
+    assert m.task_for(3) == dataclasses.replace(m.task, starts=m.task.starts[:3],
+                                                goals=m.task.goals[:3])
+    big, bigger = m.task_for(20), m.task_for(MAX_ROBOTS)
+    assert bigger.starts[:20] == big.starts and bigger.goals[:20] == big.goals
+    assert len(set(bigger.starts)) == MAX_ROBOTS               # no two robots on one spot
+    assert len(set(bigger.goals)) > MAX_ROBOTS // 2             # tours of their own
+    for i in (8, 21, 63):  # beside its neighbour, on its pad, touring from the same quarter
+        j = i % maps.N_ROBOTS
+        near = np.hypot(bigger.starts[i][0] - m.task.starts[j][0],
+                        bigger.starts[i][1] - m.task.starts[j][1])
+        assert near == pytest.approx(maps.EXTRA_RING)
+        assert [_quarter(*g) for g in bigger.goals[i]] == [_quarter(*g) for g in m.task.goals[j]]
+    with pytest.raises(ValueError, match="1 to 64"):
+        m.task_for(MAX_ROBOTS + 1)
