@@ -250,7 +250,8 @@ def _add_experiment_command(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("experiment", help="run the paper's experiment (maps x robots x modes x "
                        "trials) and write its table and plots")
     p.add_argument("--quick", action="store_true", help="a small protocol that runs in minutes")
-    p.add_argument("--maps", help="comma-separated map names (default: the 3 reference maps)")
+    p.add_argument("--maps", help="comma-separated map names or families such as random:0-19 "
+                   "(default: the 3 reference maps)")
     p.add_argument("--robots", help="comma-separated robot counts (default 2,3)")
     p.add_argument("--modes", help="comma-separated modes (default: all four)")
     p.add_argument("--trials", type=int, help="trials of solo and exchange (default 25)")
@@ -272,7 +273,7 @@ def _run_experiment(args: argparse.Namespace) -> int:
     from swarm import experiment, report
 
     base = experiment.QUICK if args.quick else experiment.Protocol()
-    changes = {"maps": _names(args.maps), "robots": _counts(args.robots),
+    changes = {"maps": _maps(args.maps), "robots": _counts(args.robots),
                "modes": _names(args.modes), "trials": args.trials,
                "reference_trials": args.reference_trials, "seed": args.seed,
                "time_limit": args.time_limit, "config": args.config}
@@ -309,6 +310,16 @@ def _run_experiment(args: argparse.Namespace) -> int:
         print(f"{failed} trial(s) failed: see the reason column of {out / 'trials.jsonl'}",
               file=sys.stderr)
     return 0
+
+
+def _maps(text: str | None) -> tuple[str, ...] | None:
+    """--maps: names and families (random:A-B), comma-separated."""
+    from swarm.world.maps import UnknownMapError, map_names
+
+    try:
+        return None if text is None else tuple(m for n in _names(text) for m in map_names(n))
+    except UnknownMapError as exc:
+        raise CliError(str(exc)) from None
 
 
 def _names(text: str | None) -> tuple[str, ...] | None:

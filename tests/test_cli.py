@@ -19,6 +19,8 @@ from swarm.cli import main
     (["experiment", "--robots", "2,x"], "--robots: expected comma-separated integers"),
     (["experiment", "--modes", "solo,psychic"], "unknown mode 'psychic'"),
     (["experiment", "--trials", "0"], "--trials and --reference-trials must be >= 1"),
+    (["experiment", "--maps", "random:5-2"], "map family 'random:5-2'"),
+    (["experiment", "--maps", "random:0-2,atlantis"], "unknown map 'atlantis'"),
     (["config", "show", "--config", "/nonexistent.toml"], "does not exist"),
 ])
 def test_bad_input_is_one_line(capsys, argv, says):

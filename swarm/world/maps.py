@@ -496,6 +496,22 @@ def load_map(name: str) -> Map:
     )
 
 
+def map_names(spec: str) -> list[str]:
+    """The maps a name or a family names: ``random:A-B`` is random:A to random:B (inclusive);
+    anything else is one name (checked by :func:`load_map` when loaded).
+
+    >>> map_names("random:3-5"), map_names("bands")
+    (['random:3', 'random:4', 'random:5'], ['bands'])
+    """
+    head, _, tail = spec.partition(":")
+    lo, dash, hi = tail.partition("-")
+    if head != "random" or not dash:
+        return [spec]
+    if not (lo.isdigit() and hi.isdigit() and int(lo) <= int(hi)):
+        raise UnknownMapError(f"map family {spec!r}: expected random:A-B with 0 <= A <= B")
+    return [f"random:{k}" for k in range(int(lo), int(hi) + 1)]
+
+
 def type_names(types: np.ndarray) -> np.ndarray:
     """Names of terrain type indices (for pictures and reports)."""
     return np.array([t.name for t in TERRAIN_TYPES])[types]
