@@ -3,14 +3,48 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import signal
 import sys
+import threading
+import time
 from pathlib import Path
 
 
 class CliError(Exception):
     """A user error: printed as one line, exit code 2, no traceback."""
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be 1 or more, got {value}")
+    return value
+
+
+def _folder(path: str | Path, flag: str = "--out") -> Path:
+    """``path`` made and proven writable, or a one-line error naming ``flag``."""
+    from swarm.files import PathError, check_folder
+
+    try:
+        return check_folder(path)
+    except PathError as exc:
+        raise CliError(f"{flag}: {exc}") from None
+
+
+def _target(path: str | Path, flag: str) -> Path:
+    """A file that can be written at ``path`` once the run is done, or a one-line error."""
+    from swarm.files import PathError, check_target
+
+    try:
+        return check_target(path)
+    except PathError as exc:
+        raise CliError(f"{flag}: {exc}") from None
 
 
 def _add_map_commands(sub: argparse._SubParsersAction) -> None:
@@ -45,7 +79,8 @@ def _add_map_commands(sub: argparse._SubParsersAction) -> None:
     show = msub.add_parser("show", help="draw a map (terrain, passability, starts, goals) as PNG")
     show.add_argument("name", help="a map name from `swarm map list`, or random:N")
     show.add_argument("--out", default="map.png", help="PNG file to write (default map.png)")
-    show.add_argument("--scale", type=int, default=6, help="pixels per cell (default 6)")
+    show.add_argument("--scale", type=_positive_int, default=6,
+                      help="pixels per cell (default 6)")
     show.set_defaults(run=map_show)
 
 
@@ -59,12 +94,16 @@ def _add_router_command(sub: argparse._SubParsersAction) -> None:
     def run(args: argparse.Namespace) -> int:
         import zenoh
 
+        from swarm.exchange.config import zenoh_reason
         from swarm.exchange.router import run_router
 
         try:
             return run_router(args.listen or (), args.config)
-        except zenoh.ZError as exc:
+        except ValueError as exc:
             raise CliError(f"router: {exc}") from None
+        except zenoh.ZError as exc:
+            where = " ".join(args.listen or ()) + ": " if args.listen else ""
+            raise CliError(f"router: {where}{zenoh_reason(exc)}") from None
 
     parser.set_defaults(run=run)
 
@@ -129,6 +168,9 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     agent.add_argument("--rerun", default="", metavar="FILE.rrd", help="save telemetry here")
     agent.add_argument("--recording-id", default="", help="rerun recording id (default: swarm id)")
     agent.add_argument("--resume", action="store_true", help="start from the saved forest")
+    agent.add_argument("--parent-pid", type=int, metavar="PID", help="stop (checkpointing, "
+                       "the record final) once process PID is no longer this one's parent: "
+                       "`swarm launch` passes its own")
     agent.set_defaults(run=_run_agent)
 
     launch = sub.add_parser("launch", parents=[common], help="run N robots as processes here")
@@ -137,12 +179,17 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     launch.add_argument("--out", help="folder for records, logs, checkpoints")
     launch.add_argument("--rerun", metavar="FILE.rrd", help="save the merged recording here")
     launch.add_argument("--resume", action="store_true", help="robots start from saved forests")
+    launch.add_argument("--restart", choices=("off", "on-failure"), default="off",
+                        help="on-failure: start a robot that crashed again, from its "
+                        "checkpoint (default off)")
+    launch.add_argument("--max-restarts", type=_positive_int, default=3,
+                        help="restarts of one robot at most (default 3)")
     launch.set_defaults(run=_run_launch)
 
     demo = sub.add_parser("demo", parents=[common],
                           help="3 robots with exchange on the bands map, recording saved")
     demo.set_defaults(run=_run_demo, robots=3, swarm_id=None, out="runs/demo",
-                      rerun="runs/demo/demo.rrd", resume=False)
+                      rerun="runs/demo/demo.rrd", resume=False, restart="off", max_restarts=3)
 
     cfg = sub.add_parser("config", help="show the effective configuration")
     csub = cfg.add_subparsers(dest="config_command", required=True, metavar="CONFIG_COMMAND")
@@ -150,50 +197,147 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     show.set_defaults(run=_run_config_show)
 
 
+class _Output:
+    """An agent's JSON lines on stdout, its launcher's pipe: a launcher that is gone (a broken
+    pipe) costs the robot its progress lines, never its run."""
+
+    def __init__(self, quiet: bool) -> None:
+        self.quiet = quiet
+        self.broken = False
+
+    def line(self, item: dict, always: bool = False) -> None:
+        if self.broken or (self.quiet and not always):
+            return
+        try:
+            print(json.dumps(item), flush=True)
+        except OSError:
+            self.broken = True
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+
+
 def _run_agent(args: argparse.Namespace) -> int:
+    """One robot. Why it failed also goes to stdout as ``{"robot", "error"}``: its launcher
+    prints it even when the log's disk is full."""
+    output = _Output(args.quiet)
+    try:
+        return _agent(args, output)
+    except Exception as exc:
+        if args.parent_pid is not None:
+            output.line({"robot": args.robot, "error": _reason(exc)}, always=True)
+        raise
+
+
+def _agent(args: argparse.Namespace, output: _Output) -> int:
+    from swarm.agent.checkpoint import CheckpointError
     from swarm.agent.loop import Agent, robot_seeds
     from swarm.agent.telemetry import Recorder
+    from swarm.files import remove_stale
     from swarm.world.world import World
 
     cfg = _sections(args)["agent"]
+    agent_id = f"robot{cfg.robot}"
+    if args.expect_peers < 0:
+        raise CliError(f"--expect-peers: must be 0 or more, got {args.expect_peers}")
+    mesh_config = _mesh_config(args, agent_id) if cfg.mode == "exchange" else None
+    if args.resume:
+        _check_resume(cfg, Path(args.out), [cfg.robot])
+    out = _folder(args.out)
+    if args.rerun:
+        _target(args.rerun, "--rerun")
+    remove_stale(out, f"{agent_id}.")
+    if args.parent_pid is not None:
+        _stop_with_parent(args.parent_pid)
     world_seed, _ = robot_seeds(cfg.seed, cfg.robot)
     world = World(_check_map(cfg.map), start=cfg.robot, seed=world_seed)
-    agent_id = f"robot{cfg.robot}"
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    mesh = _mesh(args, agent_id) if cfg.mode == "exchange" else None
+    mesh = _open_mesh(mesh_config) if mesh_config is not None else None
     recorder = (Recorder(args.rerun, args.recording_id or args.swarm_id, agent_id)
                 if args.rerun else None)
-
-    def progress(line: dict) -> None:
-        if not args.quiet:
-            print(json.dumps(line), flush=True)
-
     try:
-        record = Agent(cfg, world, gossip=mesh, recorder=recorder, out_dir=out,
-                       resume=args.resume, expect_peers=args.expect_peers,
-                       progress=progress).run()
+        agent = Agent(cfg, world, gossip=mesh, recorder=recorder, out_dir=out,
+                      resume=args.resume, expect_peers=args.expect_peers, progress=output.line)
+        if args.resume:
+            print(f"resumed the forest of {out / agent_id}.forest: {agent.forest.n_seen} "
+                  f"samples seen", file=sys.stderr, flush=True)
+        record = agent.run()
+    except CheckpointError as exc:
+        raise CliError(f"--resume: {exc}") from None
     finally:
         if mesh is not None:
             mesh.close()
-    progress({"robot": cfg.robot, "t": round(record.sim_time, 1), "status": record.status,
-              "goals": len(record.goal_times), "of": record.goals,
-              "goal_times": record.goal_times})
+    output.line({"robot": cfg.robot, "t": round(record.sim_time, 1), "status": record.status,
+                 "goals": len(record.goal_times), "of": record.goals,
+                 "goal_times": record.goal_times})
     return 0
 
 
-def _mesh(args: argparse.Namespace, agent_id: str):
+def _check_resume(cfg, out: Path, robots) -> None:
+    """Refuse ``--resume`` before anything starts where a learning robot's forest checkpoint is
+    missing or bad (a robot that does not learn has none: it has nothing to resume)."""
+    from swarm.agent import checkpoint
+    from swarm.agent.forest import EvolutionaryForest
+    from swarm.config import LEARNING
+
+    if cfg.mode not in LEARNING:
+        return
+    for robot in robots:
+        try:
+            checkpoint.restore(checkpoint.forest_path(out, robot), EvolutionaryForest.from_state)
+        except checkpoint.CheckpointError as exc:
+            raise CliError(f"--resume: {exc}") from None
+
+
+def _stop_with_parent(pid: int) -> None:
+    """SIGTERM this process (it checkpoints and ends its record) once ``pid``, its launcher, is
+    no longer its parent: a launcher killed outright leaves no robot running unwatched."""
+
+    def watch() -> None:
+        while os.getppid() == pid:
+            time.sleep(0.2)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+def _reason(exc: BaseException) -> str:
+    """One line for what ended a run."""
+    if isinstance(exc, OSError) and exc.filename:
+        return f"{exc.filename}: {exc.strerror}"
+    if isinstance(exc, CliError | OSError):
+        return str(exc)
+    return f"{type(exc).__name__}: {exc}"
+
+
+def _check_swarm_id(swarm_id: str) -> None:
+    from swarm.exchange.keys import validate_id
+
+    try:
+        validate_id(swarm_id, "--swarm-id")
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+
+
+def _mesh_config(args: argparse.Namespace, agent_id: str):
     from swarm.exchange.config import MeshConfig
+
+    try:
+        return MeshConfig(swarm_id=args.swarm_id, agent_id=agent_id,
+                          mode=args.zenoh_mode or _file_mode(args.zenoh_config),
+                          listen=args.listen, connect=args.connect,
+                          config_file=args.zenoh_config)
+    except ValueError as exc:
+        raise CliError(f"mesh: {exc}") from None
+
+
+def _open_mesh(config):
+    import zenoh
+
+    from swarm.exchange.config import zenoh_reason
     from swarm.exchange.mesh import Mesh
 
     try:
-        config = MeshConfig(swarm_id=args.swarm_id, agent_id=agent_id,
-                            mode=args.zenoh_mode or _file_mode(args.zenoh_config),
-                            listen=args.listen, connect=args.connect,
-                            config_file=args.zenoh_config)
-    except ValueError as exc:
-        raise CliError(f"mesh: {exc}") from None
-    return Mesh(config)
+        return Mesh(config)
+    except zenoh.ZError as exc:
+        raise CliError(f"mesh: {zenoh_reason(exc)}") from None
 
 
 def _file_mode(path: str | None) -> str:
@@ -202,18 +346,26 @@ def _file_mode(path: str | None) -> str:
         return "peer"
     import zenoh
 
+    from swarm.exchange.config import zenoh_reason
+
     try:
         mode = json.loads(zenoh.Config.from_file(path).get_json("mode") or "null")
     except (zenoh.ZError, ValueError) as exc:
-        raise CliError(f"--zenoh-config {path}: {exc}") from None
+        raise CliError(f"--zenoh-config {path}: {zenoh_reason(exc)}") from None
     return mode if mode in ("peer", "client") else "peer"
 
 
 def _run_launch(args: argparse.Namespace) -> int:
-    from swarm.launch import launch, summary_table
+    from swarm.launch import RestartPolicy, launch, summary_table
 
     sections = _sections(args)
     cfg, run = sections["agent"], sections["launch"]
+    _check_swarm_id(run.swarm_id)
+    if args.resume:
+        _check_resume(cfg, Path(run.out), range(run.robots))
+    out = _folder(run.out)
+    if run.rerun:
+        _target(run.rerun, "--rerun")
     agent_args = {"map": cfg.map, "mode": cfg.mode, "seed": cfg.seed,
                   "time_limit": cfg.time_limit, "pace": cfg.pace or None,
                   "config": args.config, "resume": args.resume,
@@ -221,15 +373,20 @@ def _run_launch(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(f"launching {run.robots} robots on {cfg.map} in {cfg.mode} mode, seed {cfg.seed}; "
               f"records in {run.out}", file=sys.stderr)
-    code, records = launch(run.robots, agent_args, Path(run.out), run.swarm_id, run.rerun,
-                           echo=not args.quiet)
+    code, records = launch(run.robots, agent_args, out, run.swarm_id, run.rerun,
+                           echo=not args.quiet,
+                           restart=RestartPolicy(args.restart, args.max_restarts))
     print(summary_table(records))
     if run.rerun:
         print(f"recording saved: {run.rerun} (open it with `rerun {run.rerun}`)")
     for r in records:
+        for k, earlier in enumerate(r.get("restarts", []), 1):
+            print(f"robot{r['robot']} restarted ({k}) after exit code {earlier['exit_code']}"
+                  f"{': ' + earlier['reason'] if earlier['reason'] else ''}", file=sys.stderr)
         if r["status"] in ("crashed", "missing"):
-            print(f"robot{r['robot']} failed ({r['status']}, exit code {r.get('exit_code')}); "
-                  f"see {run.out}/robot{r['robot']}.log", file=sys.stderr)
+            reason = f": {r['reason']}" if r.get("reason") else ""
+            print(f"robot{r['robot']} failed ({r['status']}, exit code {r.get('exit_code')})"
+                  f"{reason}; see {run.out}/robot{r['robot']}.log", file=sys.stderr)
     return code
 
 
@@ -266,31 +423,18 @@ def _add_experiment_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_experiment(args: argparse.Namespace) -> int:
-    import dataclasses
     import shlex
 
     from swarm import experiment, report
 
-    base = experiment.QUICK if args.quick else experiment.Protocol()
-    changes = {"maps": _names(args.maps), "robots": _counts(args.robots),
-               "modes": _names(args.modes), "trials": args.trials,
-               "reference_trials": args.reference_trials, "seed": args.seed,
-               "time_limit": args.time_limit, "config": args.config}
-    protocol = dataclasses.replace(base, **{k: v for k, v in changes.items() if v is not None})
-    from swarm.config import MODES
-
-    for name in protocol.maps:
-        _check_map(name)
-    bad = [m for m in protocol.modes if m not in MODES]
-    if bad:
-        raise CliError(f"unknown mode {bad[0]!r} (known: {', '.join(MODES)})")
-    if protocol.trials < 1 or protocol.reference_trials < 1 or protocol.time_limit <= 0:
-        raise CliError("--trials and --reference-trials must be >= 1, --time-limit > 0")
-    if any(not 1 <= n <= 8 for n in protocol.robots):
-        raise CliError("--robots: each count must be 1..8")
+    try:
+        report.require_extras()        # before any trial runs, not after all of them
+    except RuntimeError as exc:
+        raise CliError(str(exc)) from None
+    protocol = _protocol(args)
     if args.jobs is not None and args.jobs < 1:
         raise CliError("--jobs must be >= 1")
-    out = Path(args.out)
+    out = _folder(args.out)
     if args.report_only:
         records = experiment.load(out / "trials.jsonl")
         if not records:
@@ -298,10 +442,7 @@ def _run_experiment(args: argparse.Namespace) -> int:
     else:
         records = experiment.run(protocol, out, jobs=args.jobs)
     header = f"Command: `swarm {shlex.join(sys.argv[1:])}`" if not args.report_only else ""
-    try:
-        text = report.write(records, out, header=header)
-    except RuntimeError as exc:
-        raise CliError(str(exc)) from None
+    text = report.write(records, out, header=header)
     print(text)
     print(f"table: {out / 'summary.md'}; plots: {out / 'times.png'}, {out / 'learning.png'}")
     failed = sum(r["status"] != "ok" for r in records)
@@ -309,6 +450,36 @@ def _run_experiment(args: argparse.Namespace) -> int:
         print(f"{failed} trial(s) failed: see the reason column of {out / 'trials.jsonl'}",
               file=sys.stderr)
     return 0
+
+
+def _protocol(args: argparse.Namespace):
+    """The experiment's protocol from its flags, every value checked (its config file too)."""
+    import dataclasses
+
+    from swarm import config, experiment
+
+    base = experiment.QUICK if args.quick else experiment.Protocol()
+    changes = {"maps": _names(args.maps), "robots": _counts(args.robots),
+               "modes": _names(args.modes), "trials": args.trials,
+               "reference_trials": args.reference_trials, "seed": args.seed,
+               "time_limit": args.time_limit, "config": args.config}
+    protocol = dataclasses.replace(base, **{k: v for k, v in changes.items() if v is not None})
+    for name in protocol.maps:
+        _check_map(name)
+    bad = [m for m in protocol.modes if m not in config.MODES]
+    if bad:
+        raise CliError(f"unknown mode {bad[0]!r} (known: {', '.join(config.MODES)})")
+    if protocol.trials < 1 or protocol.reference_trials < 1 or protocol.time_limit <= 0:
+        raise CliError("--trials and --reference-trials must be >= 1, --time-limit > 0")
+    if any(not 1 <= n <= 8 for n in protocol.robots):
+        raise CliError("--robots: each count must be 1..8")
+    if protocol.seed < 0:
+        raise CliError(f"--seed: must be 0 or more, got {protocol.seed}")
+    try:
+        config.load(protocol.config)
+    except config.ConfigError as exc:
+        raise CliError(str(exc)) from None
+    return protocol
 
 
 def _names(text: str | None) -> tuple[str, ...] | None:
@@ -348,15 +519,23 @@ def _interrupt(signum, frame):
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.command in ("launch", "demo", "experiment"):
-        signal.signal(signal.SIGTERM, _interrupt)   # stop the agents started, as on Ctrl-C
+    if args.command in ("launch", "demo", "experiment", "agent"):
+        # stop the agents started, as on Ctrl-C (an agent's run replaces it: it checkpoints)
+        signal.signal(signal.SIGTERM, _interrupt)
     try:
         return int(args.run(args) or 0)
     except CliError as exc:
-        print(f"swarm: error: {exc}", file=sys.stderr)
-        return 2
+        return _fail(f"swarm: error: {exc}", 2)
+    except OSError as exc:                # a full disk, say: the run cannot go on
+        return _fail(f"swarm: error: {_reason(exc)}", 1)
     except KeyboardInterrupt:
         return 130
+
+
+def _fail(line: str, code: int) -> int:
+    with contextlib.suppress(OSError):   # stderr may be a log on the disk that is full
+        print(line, file=sys.stderr, flush=True)
+    return code
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 MODES = ("blind", "solo", "exchange", "oracle")
+LEARNING = ("solo", "exchange")      # the modes whose robots learn (and keep a checkpoint)
 
 
 class ConfigError(ValueError):
@@ -140,6 +141,23 @@ class AgentConfig(_Section):
                               f"got {self.pace!r}")
         if not 0 <= self.robot < 8:
             raise ConfigError(f"agent.robot: must be 0..7, got {self.robot}")
+        if self.seed < 0:
+            raise ConfigError(f"agent.seed: must be 0 or more, got {self.seed}")
+        _check_forest(self.forest_params(), self.forest)
+
+
+def _check_forest(params: dict[str, Any], table: dict[str, Any]) -> None:
+    """The robot's forest keywords (``table``, the ``[forest]`` table, over ``ROBOT_FOREST``)
+    against the forest's declared hyperparameters, with its own defaults where neither sets."""
+    from swarm.agent.forest import EvolutionaryForest
+    from swarm.agent.params import ParamError, check_params, defaults_of
+
+    try:
+        check_params(params, defaults=defaults_of(EvolutionaryForest), prefix="forest.")
+    except ParamError as exc:
+        note = (f" (the robot's default {exc.name}: set it in [forest] too)"
+                if exc.name in ROBOT_FOREST and exc.name not in table else "")
+        raise ConfigError(f"{exc}{note}") from None
 
 
 @dataclass(frozen=True)

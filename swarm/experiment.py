@@ -22,9 +22,10 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from swarm.config import LEARNING
+from swarm.files import write_atomic
 from swarm.launch import launch
 
-LEARNING = ("solo", "exchange")
 TRIAL_TIMEOUT = 900.0       # wall seconds before a trial is stopped and recorded as failed
 
 
@@ -77,7 +78,8 @@ def run_trial(trial: dict[str, Any], protocol: Protocol, out: Path,
 def reduce_trial(trial: dict[str, Any], code: int, records: list[dict[str, Any]],
                  time_limit: float, wall: float = 0.0) -> dict[str, Any]:
     """One trial's line: exploration time (every robot at all its goals) and what failed."""
-    failures = [f"robot{r.get('robot')}: {r.get('status')}" for r in records
+    failures = [f"robot{r.get('robot')}: {r.get('status')}"
+                + (f" ({r['reason']})" if r.get("reason") else "") for r in records
                 if r.get("status") in ("crashed", "missing", "terminated", "running")]
     if code != 0 and not failures:
         failures.append(f"launcher exit code {code}")
@@ -101,7 +103,7 @@ def reduce_trial(trial: dict[str, Any], code: int, records: list[dict[str, Any]]
 def run(protocol: Protocol, out: Path, jobs: int | None = None, echo: bool = True) -> list[dict]:
     """Run every trial of ``protocol`` not yet in ``out/trials.jsonl``; returns all records."""
     out.mkdir(parents=True, exist_ok=True)
-    (out / "protocol.json").write_text(json.dumps(asdict(protocol), indent=1))
+    write_atomic(out / "protocol.json", json.dumps(asdict(protocol), indent=1).encode())
     results_path = out / "trials.jsonl"
     done = {trial_key(r): r for r in load(results_path)}
     todo = [t for t in protocol.trial_list() if trial_key(t) not in done]

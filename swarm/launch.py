@@ -20,18 +20,53 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from swarm.agent.checkpoint import forest_path
 from swarm.exchange.config import local_endpoints
+from swarm.files import write_atomic
 
 STOP_GRACE = 10.0       # wall seconds an agent gets to checkpoint after SIGTERM
 LOG_PERIOD = 10.0       # wall seconds between progress lines when not on a terminal
+REFUSED = 2             # an agent's exit code for input it refused: restarting cannot help
+
+
+@dataclass(frozen=True)
+class RestartPolicy:
+    """``on-failure``: a robot that crashed (exit code other than 0 and 2, its record not
+    finished) is started again with ``--resume``, at most ``max_restarts`` times."""
+
+    mode: str = "off"
+    max_restarts: int = 3
+
+    def allows(self, agent: AgentProcess) -> bool:
+        return self.mode == "on-failure" and len(agent.runs) < self.max_restarts
 
 
 @dataclass
 class AgentProcess:
+    """One robot's process, restarted in place: ``runs`` holds how each earlier one ended."""
+
     robot: int
-    proc: subprocess.Popen
+    command: list[str]
+    log_path: Path
+    proc: subprocess.Popen | None = None
+    reader: threading.Thread | None = None
     last: dict[str, Any] = field(default_factory=dict)
-    log: list[str] = field(default_factory=list)
+    error: str = ""
+    runs: list[dict[str, Any]] = field(default_factory=list)
+    settled: bool = False           # its end was seen (and a restart considered)
+
+    def start(self, extra: list[str] = ()) -> None:
+        with open(self.log_path, "a" if self.runs else "w") as log:
+            self.proc = subprocess.Popen([*self.command, *extra], stdout=subprocess.PIPE,
+                                         stderr=log, text=True, start_new_session=True)
+        self.error, self.settled = "", False
+        self.reader = threading.Thread(target=_read_progress, args=(self, self.proc), daemon=True)
+        self.reader.start()
+
+    def crashed(self, status: str | None) -> bool:
+        """Whether the process ended in failure (its record, if any, says ``status``)."""
+        code = self.proc.returncode
+        return code not in (0, None) and status != "finished"
 
 
 def agent_command(robot: int, args: dict[str, Any]) -> list[str]:
@@ -54,41 +89,35 @@ def launch(
     echo: bool = True,
     timeout: float | None = None,
     cancel: threading.Event | None = None,
+    restart: RestartPolicy | None = None,
 ) -> tuple[int, list[dict[str, Any]]]:
     """Run a swarm to the end (or until ``timeout`` wall seconds, or ``cancel`` is set: then its
-    agents are stopped and it counts as failed); returns (exit code, the agents' records)."""
+    agents are stopped and it counts as failed); returns (exit code, the agents' records).
+
+    Agents stop, checkpointing, when this process is gone (``--parent-pid``), and report a
+    failure's reason on their progress pipe, which is printed even when their log's disk is
+    full."""
     out.mkdir(parents=True, exist_ok=True)
     endpoints = local_endpoints(robots)
     agents: list[AgentProcess] = []
-    for robot in range(robots):
-        args = {**agent_args, "swarm_id": swarm_id, "out": str(out), "expect_peers": robots - 1,
-                "listen": endpoints[robot].listen, "connect": ",".join(endpoints[robot].connect),
-                "rerun": str(out / f"robot{robot}.rrd") if rerun else None}
-        log = open(out / f"robot{robot}.log", "w")  # noqa: SIM115 - closed when the agent ends
-        proc = subprocess.Popen(agent_command(robot, args), stdout=subprocess.PIPE, stderr=log,
-                                text=True, start_new_session=True)
-        agents.append(AgentProcess(robot, proc))
-    (out / "launch.json").write_text(json.dumps(
-        {"swarm_id": swarm_id, "pids": {f"robot{a.robot}": a.proc.pid for a in agents}}))
-    readers = [threading.Thread(target=_read_progress, args=(a,), daemon=True) for a in agents]
-    for reader in readers:
-        reader.start()
-    deadline = time.monotonic() + timeout if timeout else None
-    interrupted = False
     try:
-        while any(a.proc.poll() is None for a in agents):
-            if (deadline and time.monotonic() > deadline) or (cancel and cancel.is_set()):
-                interrupted = True
-                break
-            if echo:
-                _show(agents)
-            time.sleep(0.5)
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
+        for robot in range(robots):
+            args = {**agent_args, "swarm_id": swarm_id, "out": str(out),
+                    "expect_peers": robots - 1, "listen": endpoints[robot].listen,
+                    "connect": ",".join(endpoints[robot].connect),
+                    "rerun": str(out / f"robot{robot}.rrd") if rerun else None,
+                    "parent_pid": os.getpid()}
+            agents.append(AgentProcess(robot, agent_command(robot, args),
+                                       out / f"robot{robot}.log"))
+            agents[-1].start()
+        _write_pids(out, swarm_id, agents)
+    except BaseException:              # a full disk, say: no agent is left running unwatched
         stop(agents)
-    for reader in readers:
-        reader.join(timeout=2.0)
+        raise
+    interrupted = _supervise(agents, out, swarm_id, restart or RestartPolicy(), echo, timeout,
+                             cancel)
+    for a in agents:
+        a.reader.join(timeout=2.0)
     if echo:
         _show(agents, final=True)
     records = [_record(out, a) for a in agents]
@@ -96,6 +125,58 @@ def launch(
         merge_recordings([out / f"robot{a.robot}.rrd" for a in agents], Path(rerun))
     failed = interrupted or any(r["status"] in ("crashed", "missing") for r in records)
     return (1 if failed else 0), records
+
+
+def _supervise(agents: list[AgentProcess], out: Path, swarm_id: str, policy: RestartPolicy,
+               echo: bool, timeout: float | None, cancel: threading.Event | None) -> bool:
+    """Watch the agents until all have ended, restarting crashed ones as ``policy`` says;
+    True if it was stopped (timeout, ``cancel``, Ctrl-C) before they ended."""
+    deadline = time.monotonic() + timeout if timeout else None
+    try:
+        while True:
+            for a in agents:
+                if a.proc.poll() is None or a.settled:
+                    continue
+                a.settled = True
+                if policy.allows(a) and _restartable(a, out):
+                    _restart(a, agents, out)
+                    _write_pids(out, swarm_id, agents)
+            if all(a.proc.poll() is not None for a in agents):
+                return False
+            if (deadline and time.monotonic() > deadline) or (cancel and cancel.is_set()):
+                return True
+            if echo:
+                _show(agents)
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        return True
+    finally:
+        stop(agents)
+
+
+def _restartable(agent: AgentProcess, out: Path) -> bool:
+    if agent.proc.returncode == REFUSED:
+        return False
+    agent.reader.join(timeout=2.0)          # its last lines (an error) are read
+    return agent.crashed(_saved_status(out, agent.robot))
+
+
+def _restart(agent: AgentProcess, agents: list[AgentProcess], out: Path) -> None:
+    """Start a crashed agent again, from its forest checkpoint if it has one, expecting only
+    the peers that are still running (those that ended will not come back)."""
+    agent.runs.append({"exit_code": agent.proc.returncode, "reason": agent.error,
+                       "sim_time": agent.last.get("t", 0.0)})
+    live = sum(1 for a in agents if a is not agent and a.proc.poll() is None)
+    extra = ["--expect-peers", str(live)]
+    if forest_path(out, agent.robot).exists():
+        extra.append("--resume")
+    agent.start(extra)
+
+
+def _write_pids(out: Path, swarm_id: str, agents: list[AgentProcess]) -> None:
+    write_atomic(out / "launch.json", json.dumps(
+        {"swarm_id": swarm_id, "pids": {f"robot{a.robot}": a.proc.pid for a in agents},
+         "restarts": {f"robot{a.robot}": len(a.runs) for a in agents if a.runs}}).encode())
 
 
 def stop(agents: list[AgentProcess]) -> None:
@@ -117,15 +198,25 @@ def _signal(proc: subprocess.Popen, sig: int) -> None:
         os.killpg(proc.pid, sig)      # the agent's own group: it and nothing else
 
 
-def _read_progress(agent: AgentProcess) -> None:
-    for line in agent.proc.stdout:
-        agent.log.append(line)
+def _read_progress(agent: AgentProcess, proc: subprocess.Popen) -> None:
+    for line in proc.stdout:
         try:
             item = json.loads(line)
         except ValueError:
             continue
-        if isinstance(item, dict) and "goals" in item:   # not a membership line
+        if not isinstance(item, dict):
+            continue
+        if "error" in item:
+            agent.error = str(item["error"])
+        elif "goals" in item:                            # not a membership line
             agent.last = item
+
+
+def _saved_status(out: Path, robot: int) -> str | None:
+    try:
+        return json.loads((out / f"robot{robot}.json").read_text()).get("status")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 def _record(out: Path, agent: AgentProcess) -> dict[str, Any]:
@@ -134,10 +225,13 @@ def _record(out: Path, agent: AgentProcess) -> dict[str, Any]:
         record = json.loads(path.read_text())
     except (OSError, ValueError):
         record = {"robot": agent.robot, "status": "missing", "goal_times": [], "goals": 0}
-    code = agent.proc.returncode
-    record["exit_code"] = code
-    if code not in (0, None) and record.get("status") != "finished":
+    record["exit_code"] = agent.proc.returncode
+    if agent.crashed(record.get("status")):
         record["status"] = "crashed"
+    if agent.error:
+        record["reason"] = agent.error
+    if agent.runs:
+        record["restarts"] = agent.runs
     return record
 
 

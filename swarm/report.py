@@ -15,17 +15,20 @@ from typing import Any
 
 import numpy as np
 
+from swarm.files import write_atomic
+
 MODE_ORDER = ("blind", "solo", "exchange", "oracle")
 MODE_COLOUR = {"blind": "#9e9e9e", "solo": "#4c72b0", "exchange": "#dd8452", "oracle": "#55a868"}
 BOOTSTRAP = 10_000
 
 
-def _require():
+def require_extras():
+    """scipy.stats, once scipy and matplotlib (the ``experiment`` extras) are known to import."""
     try:
         import matplotlib
         import scipy.stats
-    except ImportError:
-        raise RuntimeError("the experiment's report needs scipy and matplotlib: "
+    except ImportError as exc:
+        raise RuntimeError(f"swarm experiment needs scipy and matplotlib ({exc}): "
                            "pip install -e '.[experiment]'") from None
     matplotlib.use("Agg")
     return scipy.stats
@@ -33,7 +36,7 @@ def _require():
 
 def mean_ci(values: list[float]) -> tuple[float, float]:
     """Mean and half-width of its 95% confidence interval (0 for one value)."""
-    stats = _require()
+    stats = require_extras()
     x = np.asarray(values, dtype=float)
     if len(x) == 0:
         return math.nan, math.nan
@@ -45,7 +48,7 @@ def mean_ci(values: list[float]) -> tuple[float, float]:
 
 def comparisons(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per map and robot count with every mode's figures and exchange vs solo."""
-    stats = _require()
+    stats = require_extras()
     groups: dict[tuple[str, int], dict[str, list[dict]]] = defaultdict(lambda: defaultdict(list))
     for r in records:
         groups[(r["map"], r["robots"])][r["mode"]].append(r)
@@ -120,7 +123,7 @@ def table(rows: list[dict[str, Any]]) -> str:
 
 def plot_times(rows: list[dict[str, Any]], path: Path) -> None:
     """Mean exploration time per mode, map and robot count, with 95% intervals (cf. Figure 3)."""
-    _require()
+    require_extras()
     import matplotlib.pyplot as plt
 
     maps = sorted({r["map"] for r in rows})
@@ -147,7 +150,7 @@ def plot_times(rows: list[dict[str, Any]], path: Path) -> None:
 
 def plot_learning(records: list[dict[str, Any]], path: Path, step: float = 5.0) -> None:
     """Belief accuracy over sim time, mean over trials and robots, by mode and map."""
-    _require()
+    require_extras()
     import matplotlib.pyplot as plt
 
     maps = sorted({r["map"] for r in records})
@@ -185,7 +188,7 @@ def write(records: list[dict[str, Any]], out: Path, header: str = "") -> str:
     """Write summary.md, times.png and learning.png into ``out``; returns the table."""
     rows = comparisons(records)
     text = table(rows)
-    (out / "summary.md").write_text((header + "\n\n" if header else "") + text + "\n")
+    write_atomic(out / "summary.md", ((header + "\n\n" if header else "") + text + "\n").encode())
     plot_times(rows, out / "times.png")
     plot_learning(records, out / "learning.png")
     return text

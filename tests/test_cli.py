@@ -33,9 +33,9 @@ def test_bad_input_is_one_line(capsys, argv, says):
 
 def test_config_show_prints_the_effective_config_as_toml(capsys, tmp_path):
     path = tmp_path / "swarm.toml"
-    path.write_text('[agent]\nmap = "islands"\n[forest]\nn_trees = 12\n')
+    path.write_text('[agent]\nmap = "islands"\n[forest]\nn_trees = 32\n')
     assert main(["config", "show", "--config", str(path), "--seed", "7"]) == 0
     shown = tomllib.loads(capsys.readouterr().out)
     assert shown["agent"]["map"] == "islands" and shown["agent"]["seed"] == 7
-    assert shown["forest"] == {"n_trees": 12}
+    assert shown["forest"] == {"n_trees": 32}
     assert shown["launch"]["robots"] == 3

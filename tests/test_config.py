@@ -14,12 +14,12 @@ def test_defaults_round_trip_through_toml(tmp_path):
 
 def test_file_values_and_forest_table(tmp_path):
     path = tmp_path / "swarm.toml"
-    path.write_text('[agent]\nmap = "islands"\ntime_limit = 60\n[forest]\nn_trees = 12\n'
+    path.write_text('[agent]\nmap = "islands"\ntime_limit = 60\n[forest]\nn_trees = 32\n'
                     '[launch]\nrobots = 2\n')
     sections = config.load(path)
     assert sections["agent"].map == "islands"
     assert sections["agent"].time_limit == 60.0
-    assert sections["agent"].forest == {"n_trees": 12}
+    assert sections["agent"].forest == {"n_trees": 32}
     assert sections["launch"].robots == 2
 
 
@@ -32,6 +32,12 @@ def test_file_values_and_forest_table(tmp_path):
     ('[agent]\nspeed = 1\n', "unknown key 'speed'"),
     ('[launch]\nrobots = 0\n', "launch.robots"),
     ('[nonsense]\n', "unknown section [nonsense]"),
+    ('[agent]\nseed = -1\n', "agent.seed: must be 0 or more, got -1"),
+    ('[forest]\nk = "many"\n', "forest.k: must be an integer, got 'many'"),
+    ('[forest]\nk = -3\n', "forest.k: must be >= 1, got -3"),
+    ('[forest]\nn_trees = 12\n', "forest.k: must be < n_trees (12), got 15 (the robot's "
+                                    "default k: set it in [forest] too)"),
+    ('[forest]\ndepth = 3\n', "forest: unknown hyperparameter 'depth'"),
     ('[agent\n', "config file"),
 ])
 def test_bad_values_are_one_line(tmp_path, text, message):

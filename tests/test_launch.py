@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -13,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from swarm.agent import checkpoint
 from swarm.launch import merge_recordings
 
 
@@ -49,8 +51,8 @@ class Launch:
         return {int(p.stem[5:]): json.loads(p.read_text()) for p in self.out.glob("robot*.json")}
 
     def cleanup(self) -> None:
-        with contextlib.suppress(ProcessLookupError, FileNotFoundError, ValueError):
-            for pid in self.pids(timeout=0.1).values():
+        with contextlib.suppress(OSError, ValueError):
+            for pid in json.loads((self.out / "launch.json").read_text())["pids"].values():
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(pid, signal.SIGKILL)
         with contextlib.suppress(ProcessLookupError):
@@ -127,6 +129,65 @@ def test_sigterm_to_the_launcher_stops_its_agents(tmp_path, launches):
     assert {saved[r]["status"] for r in saved} == {"terminated"}   # they saved on the way out
 
 
+def _gone(pid: int) -> bool:
+    """Whether ``pid`` has ended (a zombie not yet reaped by its new parent counts as ended)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1].startswith("Z")
+    except (OSError, IndexError):
+        return True
+
+
+def _wait_gone(pids, timeout: float) -> float:
+    """Wall seconds until every one of ``pids`` has ended."""
+    start = time.monotonic()
+    while not all(_gone(pid) for pid in pids):
+        assert time.monotonic() - start < timeout, f"still running: {pids}"
+        time.sleep(0.02)
+    return time.monotonic() - start
+
+
+def test_sigkill_of_the_launcher_stops_every_agent_with_a_final_record(tmp_path, launches):
+    """The agents do not outlive their launcher: each sees it gone, stops as on SIGTERM, and
+    leaves a final record and a checkpoint of the forest as it was at the record's last sample."""
+    run = launches(tmp_path / "run", "-n", "3", "--map", "islands", "--mode", "exchange",
+                   "--seed", "1", "--time-limit", "300")
+    pids = run.pids()
+    for robot in range(3):
+        run.wait_for(robot, sim_time=10.0)
+    os.kill(run.proc.pid, signal.SIGKILL)          # the launcher alone, not its agents' groups
+    took = _wait_gone(pids.values(), timeout=30)
+    records = run.records()
+    print(f"\nFIGURES launcher SIGKILL: agents gone {took:.2f} s later; "
+          + ", ".join(f"robot{r} {rec['status']} at sim {rec['sim_time']:.1f}"
+                      for r, rec in sorted(records.items())))
+    assert sorted(records) == [0, 1, 2]
+    for robot, record in records.items():
+        assert record["status"] == "terminated", record["status"]
+        forest = checkpoint.load(run.out / f"robot{robot}.forest")
+        assert forest["n_seen"] == record["samples"] > 0
+    assert not list(run.out.glob("*.tmp"))
+    for robot in range(3):
+        assert "Traceback" not in (run.out / f"robot{robot}.log").read_text()
+
+
+def test_a_crashed_robot_is_restarted_from_its_checkpoint(tmp_path, launches):
+    run = launches(tmp_path / "run", "-n", "2", "--map", "islands", "--mode", "exchange",
+                   "--seed", "1", "--time-limit", "200", "--restart", "on-failure")
+    first = run.pids()["robot1"]
+    run.wait_for(1, sim_time=10.0)
+    os.kill(first, signal.SIGKILL)
+    code, out, err = run.wait()
+    assert code == 0, err
+    records = run.records()
+    assert all(r["status"] in ("finished", "time_limit") for r in records.values()), records
+    launched = json.loads((run.out / "launch.json").read_text())
+    assert launched["pids"]["robot1"] != first and launched["restarts"] == {"robot1": 1}
+    assert "robot1 restarted (1) after exit code -9" in err and "failed" not in err
+    resumed = re.search(r"resumed the forest of \S+: (\d+) samples seen",
+                        (run.out / "robot1.log").read_text())
+    assert resumed and int(resumed.group(1)) > 0       # what it learned before the kill
+
+
 def test_an_exchange_run_repeats_exactly_with_its_seed_even_under_load(tmp_path, launches):
     """Three robots, run twice: the second time beside two busy processes (started and killed
     here by pid), so the agents run at other speeds and messages arrive at other moments."""
@@ -165,3 +226,46 @@ def test_a_paced_run_takes_its_wall_time_and_gives_the_same_results(tmp_path, la
         outcomes.append({i: (r["distance"], r["samples"], r["accuracy"])
                          for i, r in records.items()})
     assert outcomes[0] == outcomes[1]
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 4 MB tmpfs, unmounted afterwards (needs root and a kernel that lets it mount)."""
+    mount = tmp_path / "small"
+    mount.mkdir()
+    made = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mount)],
+                          capture_output=True, text=True)
+    if made.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {made.stderr.strip() or made.returncode}")
+    yield mount
+    subprocess.run(["umount", "-l", str(mount)], capture_output=True)
+
+
+def _fill(folder: Path) -> None:
+    """Write a file in ``folder`` until its disk is full."""
+    with contextlib.suppress(OSError), open(folder / "filler", "wb") as f:
+        while True:
+            f.write(b"\0" * 65536)
+            f.flush()
+
+
+def test_a_full_disk_is_one_line_from_the_launcher_and_leaves_no_tmp(small_disk, launches):
+    run = launches(small_disk / "run", "-n", "1", "--map", "islands", "--mode", "solo",
+                   "--seed", "1", "--time-limit", "600")
+    run.wait_for(0, sim_time=5.0)                    # a forest checkpoint is on the disk
+    _fill(small_disk)
+    code, out, err = run.wait(timeout=60)
+    print(f"\nFIGURES full disk: exit code {code}; {err.strip().splitlines()[-1]}")
+    assert code == 1
+    failed = [line for line in err.splitlines() if line.startswith("robot0 failed")]
+    assert len(failed) == 1, err
+    assert "(crashed, exit code 1): " in failed[0] and "No space left on device" in failed[0]
+    assert f"{run.out}/robot0." in failed[0]           # it names the file it could not write
+    assert not list(run.out.glob("*.tmp"))
+    assert "Traceback" not in (run.out / "robot0.log").read_text()
+    # and a launch that cannot even write its own files says so in one line
+    again = launches(small_disk / "run2", "-n", "1", "--time-limit", "10")
+    code, out, err = again.wait(timeout=60)
+    assert code == 1 and err.strip().count("\n") == 0, err
+    assert err.startswith("swarm: error: ") and "No space left on device" in err
+    assert not list(again.out.glob("*.tmp"))

@@ -54,6 +54,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm.agent.params import FOREST_PARAMS, check_params
 from swarm.agent.tree import Tree, check_label, check_matrix, encode_labels, split_search
 
 __all__ = ["EvolutionaryForest", "Member"]
@@ -172,14 +173,7 @@ class EvolutionaryForest:
         buffer_size: int = 256,
         feature_names: Sequence[str] | None = None,
     ):
-        if n_trees < 2 or not 1 <= k < n_trees:
-            raise ValueError("need n_trees >= 2 and 1 <= k < n_trees")
-        if not 0.0 < fitness_rate <= 1.0 or not 0.0 < feature_fraction <= 1.0:
-            raise ValueError("fitness_rate and feature_fraction must be in (0, 1]")
-        if not 0.0 <= class_quorum <= 1.0:
-            raise ValueError("class_quorum must be in [0, 1]")
-        if reservoir_size < 2 or max_nodes < 1 or n_parents < 1 or n_parents >= n_trees:
-            raise ValueError("need reservoir_size >= 2, max_nodes >= 1, 1 <= n_parents < n_trees")
+        check_params({name: value for name, value in locals().items() if name in FOREST_PARAMS})
         self.seed = seed
         self.n_trees = n_trees
         self.k = k

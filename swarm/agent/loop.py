@@ -28,6 +28,7 @@ from swarm.agent.planner import NoPath, cell_costs, path_cost, plan, with_cleara
 from swarm.agent.telemetry import NullRecorder
 from swarm.agent.tree import Tree, TreeFormatError
 from swarm.config import AgentConfig
+from swarm.files import write_atomic
 from swarm.world.labels import Labeler
 from swarm.world.terrain import KP_CLASSES
 
@@ -437,7 +438,8 @@ class Agent:
         if self.gossip is None or self.expect_peers <= 0:
             return
         deadline = wallclock.monotonic() + STARTUP_WAIT
-        while len(self.gossip.peers()) < self.expect_peers and wallclock.monotonic() < deadline:
+        while (len(self.gossip.peers()) < self.expect_peers and wallclock.monotonic() < deadline
+               and not self._stop):
             wallclock.sleep(0.01)
 
     def _keep_in_step(self, t: float) -> None:
@@ -500,22 +502,21 @@ class Agent:
         self._save()
 
     def _checkpoint_path(self) -> Path:
-        return self.out_dir / f"robot{self.cfg.robot}.forest"
+        return checkpoint.forest_path(self.out_dir, self.cfg.robot)
 
     def _resume(self) -> None:
-        path = self._checkpoint_path() if self.out_dir else None
-        if path is not None and path.exists():
-            self.forest = EvolutionaryForest.from_state(checkpoint.load(path))
+        """The saved forest (a robot that does not learn has none); a missing or bad checkpoint
+        is a :class:`~swarm.agent.checkpoint.CheckpointError`."""
+        if self.learns and self.out_dir is not None:
+            self.forest = checkpoint.restore(self._checkpoint_path(), EvolutionaryForest.from_state)
 
     def _save(self) -> None:
         if self.out_dir is None:
             return
         if self.learns and self.record.status != "running":
             checkpoint.save(self._checkpoint_path(), self.forest.state_dict())
-        path = self.out_dir / f"robot{self.cfg.robot}.json"
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.record.__dict__, indent=1))
-        tmp.replace(path)
+        write_atomic(self.out_dir / f"robot{self.cfg.robot}.json",
+                     json.dumps(self.record.__dict__, indent=1).encode())
 
     def _telemetry_terrain(self) -> None:
         colours = (np.clip(self.map.appearance[..., :3], 0, 1) * 255).astype(np.uint8)

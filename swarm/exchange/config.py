@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import json
+import re
 import socket
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field, fields
@@ -61,7 +62,7 @@ class MeshConfig:
             value = getattr(self, name) or ()
             if isinstance(value, str):
                 value = [part for part in value.split(",") if part]
-            object.__setattr__(self, name, tuple(str(v) for v in value))
+            object.__setattr__(self, name, tuple(check_endpoint(str(v), name) for v in value))
         if self.mode == "client" and self.listen:
             raise ValueError("a client does not listen: give routers in 'connect' instead")
         if self.mode == "client" and not self.connect and self.config_file is None:
@@ -107,6 +108,40 @@ class MeshConfig:
         for path, value in self.extra.items():
             conf.insert_json5(path, json.dumps(value))
         return conf
+
+
+_ENDPOINT = re.compile(r"[a-z][a-z0-9-]*/\S+")
+_RUST_LOCATION = re.compile(r"\s+at \S+\.rs:\d+\.?")
+
+
+def check_endpoint(endpoint: str, what: str = "endpoint") -> str:
+    """Return ``endpoint`` if it has zenoh's form ``<protocol>/<address>[?...][#...]``, else raise
+    ValueError (zenoh itself would say so with Rust source paths, and only when a session opens).
+
+    >>> check_endpoint("tcp/127.0.0.1:7447")
+    'tcp/127.0.0.1:7447'
+    >>> check_endpoint("garbage", "connect")
+    Traceback (most recent call last):
+    ...
+    ValueError: connect endpoint 'garbage' is not <protocol>/<address> (e.g. tcp/127.0.0.1:7447)
+    """
+    if not _ENDPOINT.fullmatch(endpoint):
+        raise ValueError(f"{what} endpoint {endpoint!r} is not <protocol>/<address> "
+                         f"(e.g. tcp/127.0.0.1:7447)")
+    return endpoint
+
+
+def zenoh_reason(exc: Exception) -> str:
+    """A zenoh error as one line: its message, without the Rust source locations it carries.
+
+    >>> zenoh_reason(Exception('Json5Err(Message { msg: "bad port at /x/endpoint.rs:615." }) '
+    ...                        'at /x/config.rs:86.'))
+    'bad port'
+    """
+    text = str(exc)
+    inner = re.search(r'msg: "(.*?)"', text)
+    text = _RUST_LOCATION.sub("", inner.group(1) if inner else text)
+    return " ".join(text.split()).rstrip(".")
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,8 @@ from collections.abc import Sequence
 
 import zenoh
 
+from swarm.exchange.config import check_endpoint
+
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 
 
@@ -31,7 +33,8 @@ def router_config(listen: Sequence[str] = (), config_file: str | None = None) ->
         listen = list(listen) or [DEFAULT_LISTEN]
     conf.insert_json5("mode", '"router"')
     if listen:
-        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        conf.insert_json5("listen/endpoints",
+                          json.dumps([check_endpoint(e, "listen") for e in listen]))
     return conf
 
 
