@@ -4,6 +4,11 @@ references (blind, oracle) do not depend on the seed."""
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -104,3 +109,47 @@ def test_the_quick_protocol_completes_and_exchange_is_no_slower_than_solo(tmp_pa
     (row,) = report.comparisons(records)
     assert row["solo"]["trials"] == row["exchange"]["trials"] == experiment.QUICK.trials
     assert row["exchange"]["mean"] <= row["solo"]["mean"], (row["exchange"], row["solo"])
+
+
+def test_a_stopped_protocol_resumes_where_it_stopped(tmp_path):
+    """`swarm experiment` stopped (SIGTERM) during its second trial: the trial that ran keeps its
+    line, the stopped one is not recorded, no agent is left running; run again, it runs only the
+    trials not done, and the stopped trial comes out as it would have uninterrupted."""
+    out = tmp_path / "exp"
+    cmd = [sys.executable, "-m", "swarm", "experiment", "--maps", "bands", "--robots", "1",
+           "--modes", "solo", "--trials", "3", "--time-limit", "100", "--jobs", "1",
+           "--out", str(out)]
+    results = out / "trials.jsonl"
+    first = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                             start_new_session=True)
+    try:
+        end = time.monotonic() + 120
+        while not (results.exists() and results.read_text().count("\n") >= 1):
+            assert time.monotonic() < end and first.poll() is None, "no trial finished"
+            time.sleep(0.05)
+        first.send_signal(signal.SIGTERM)
+        assert first.wait(timeout=60) == 130, first.stderr.read()
+    finally:
+        if first.poll() is None:
+            os.killpg(first.pid, signal.SIGKILL)
+    kept = results.read_text().splitlines()
+    assert 1 <= len(kept) < 3
+    for launched in out.glob("trials/*/launch.json"):      # every agent of it stopped
+        for pid in json.loads(launched.read_text())["pids"].values():
+            with pytest.raises(ProcessLookupError):
+                os.kill(pid, 0)
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert f"3 trials, {len(kept)} already done, {3 - len(kept)} to run" in done.stdout
+    lines = results.read_text().splitlines()
+    assert lines[: len(kept)] == kept and len(lines) == 3
+    records = [json.loads(line) for line in lines]
+    assert sorted(r["trial"] for r in records) == [0, 1, 2]
+    assert all(r["status"] == "ok" for r in records)
+    stopped = records[len(kept)]
+    protocol = experiment.Protocol(maps=("bands",), robots=(1,), modes=("solo",), trials=3,
+                                   time_limit=100.0)
+    alone = experiment.run_trial({k: stopped[k] for k in ("map", "robots", "mode", "trial",
+                                                          "seed")}, protocol, tmp_path / "alone")
+    assert [(r["goal_times"], r["samples"]) for r in alone["per_robot"]] == [
+        (r["goal_times"], r["samples"]) for r in stopped["per_robot"]]

@@ -118,7 +118,8 @@ def test_sigterm_to_the_launcher_stops_its_agents(tmp_path, launches):
     run = launches(tmp_path / "run", "-n", "2", "--map", "bands", "--mode", "solo",
                    "--time-limit", "600")
     pids = run.pids()
-    run.wait_for(0, sim_time=0.0)
+    for robot in (0, 1):
+        run.wait_for(robot, sim_time=0.0)
     os.kill(run.proc.pid, signal.SIGTERM)
     code, out, err = run.wait(timeout=60)
     assert code != 0
@@ -126,6 +127,7 @@ def test_sigterm_to_the_launcher_stops_its_agents(tmp_path, launches):
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
     saved = run.records()
+    assert sorted(saved) == [0, 1]
     assert {saved[r]["status"] for r in saved} == {"terminated"}   # they saved on the way out
 
 

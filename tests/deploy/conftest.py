@@ -1,7 +1,9 @@
 """A testbed of network namespaces (deploy/netns/testbed.sh) for the multi-host tests.
 
 Skipped, with the reason, where this machine cannot make network namespaces (not root, no
-iproute2/openssl, or `ip netns add` refused, as in many containers).
+iproute2/openssl, or `ip netns add` refused, as in many containers), unless
+``SWARM_REQUIRE_NETNS=1`` (set by .ci/run): then that reason is a failure, so that a CI that
+cannot run them is never green without them.
 """
 
 from __future__ import annotations
@@ -190,9 +192,14 @@ def _zombie(pid: int) -> bool:
         return True
 
 
+REQUIRED = os.environ.get("SWARM_REQUIRE_NETNS") == "1"
+
+
 @pytest.fixture
 def testbed(tmp_path):
     if _REASON is not None:
+        if REQUIRED:
+            pytest.fail(f"SWARM_REQUIRE_NETNS=1 but {_REASON}", pytrace=False)
         pytest.skip(_REASON)
     bed = Testbed(tmp_path / "testbed")
     try:

@@ -74,9 +74,9 @@ def test_strangers_cannot_reach_the_swarm(testbed):
     for name, child in tries.items():
         assert child.popen.wait(20) == 3, name
         assert child.find("refused") and not child.find("put"), name
-    end = time.monotonic() + 15
-    while time.monotonic() < end and len([x for x in guest.lines if x.get("ev") == "put"]) < 20:
-        time.sleep(0.1)
+    # the stranger did get in (its login is valid) and did try: 20 bundles put
+    guest.wait_for("open", 15)
+    guest.wait_for("put", 15, n=20)
     testbed.wait(60)
     assert watcher.find("trees", agent="robot0") and watcher.find("trees", agent="robot1")
     assert not watcher.find("trees", agent="robot9"), "a stranger's trees reached the swarm"

@@ -1,8 +1,10 @@
 """A test process: one mesh agent, or a hostile flooder. Run as ``python node.py ROLE ...``.
 
 An agent prints one JSON line per thing it sees: ``{"ev": "ready"}``, ``{"ev": "joined"|"left",
-"id": ...}``, ``{"ev": "trees", "sender": ..., "origins": [...], "n": ...}``, and, on SIGTERM or
-at the end, ``{"ev": "counters", ...}``.
+"id": ...}``, ``{"ev": "tree", "sender": ..., "origin": ..., "sim": its bundle's sim time}``, one
+per bundle it sends (``{"ev": "published", "sim": ...}``), and, on SIGTERM or at the end,
+``{"ev": "counters", ...}``. A flooder prints ``flooding`` and ``flooded`` around its flood.
+Times ``t`` are ``time.monotonic()``, one clock for every process of the machine.
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ def run_agent(args: argparse.Namespace) -> None:
             now = time.monotonic()
             if now >= next_put and (args.every > 0 or not published):
                 mesh.publish_trees(offers, sim)
+                say(ev="published", sim=sim, t=time.monotonic())
                 published = True
                 next_put = now + args.every
             sim += 0.01
@@ -63,7 +66,8 @@ def run_agent(args: argparse.Namespace) -> None:
             for kind, agent in mesh.take_events():
                 say(ev=kind, id=agent, t=time.monotonic())
             for offer in mesh.take_trees():
-                say(ev="tree", sender=offer["sender"], origin=offer["origin"], t=time.monotonic())
+                say(ev="tree", sender=offer["sender"], origin=offer["origin"],
+                    sim=offer["sim_time"], t=time.monotonic())
             time.sleep(0.01)
         say(ev="counters", peers=sorted(mesh.peers()), clocks=mesh.peer_clocks(),
             **mesh.counters())  # fmt: skip
@@ -80,6 +84,7 @@ def run_flood(args: argparse.Namespace) -> None:
     with zenoh.open(conf) as session:
         say(ev="ready", pid=os.getpid())
         time.sleep(args.delay)
+        say(ev="flooding", t=time.monotonic())
         sent = 0
         end = time.monotonic() + args.duration
         prefix = f"swarm/{args.swarm}"
@@ -99,7 +104,7 @@ def run_flood(args: argparse.Namespace) -> None:
             channel = ("trees", "clock", "pose", "bye")[(sent // 10) % 4]
             session.put(f"{prefix}/{channel}/{sender}", payload)
             sent += 1
-        say(ev="flooded", sent=sent)
+        say(ev="flooded", sent=sent, t=time.monotonic())
 
 
 def main() -> None:

@@ -110,12 +110,23 @@ def test_hostile_flood_neither_crashes_nor_stalls_a_receiver(spawn):
     victim.wait_for(lambda p: "g" in origins_seen(p), 20, "the good peer's trees")
     hostile = spawn("flood", id="h", connect=[plan[0].listen], duration=3, count=30000, delay=0.3)
     hostile.wait_for(ready, 20, "the flooder")
-    flooded = hostile.wait_for(lambda p: p.events("flooded"), 20, "the flood to end")
-    done = time.monotonic()
-    start = done - 3.5
-    during = [e for e in victim.events("tree") if e["sender"] == "g" and start < e["t"] < done]
-    assert flooded[0]["sent"] > 1000
-    assert len(during) >= 3, f"the good peer's bundles stalled during the flood: {len(during)}"
+    began = hostile.wait_for(lambda p: p.events("flooding"), 20, "the flood to start")[0]["t"]
+    flooded = hostile.wait_for(lambda p: p.events("flooded"), 20, "the flood to end")[0]
+    # the good peer's bundles sent while the flood went on, by their sim time: did they arrive?
+    sent = {e["sim"]: e["t"] for e in good.events("published") if began <= e["t"] <= flooded["t"]}
+    assert flooded["sent"] > 1000 and len(sent) >= 3, (flooded, sent)
+
+    def arrived(p) -> dict[float, float]:
+        return {e["sim"]: e["t"] for e in reversed(p.events("tree"))
+                if e["sender"] == "g" and e["sim"] in sent}
+
+    # at least half of them (in runs here: 24 of 25, 26 of 26), not just a few from before it
+    victim.wait_for(lambda p: 2 * len(arrived(p)) >= len(sent), 10, "the flood's good bundles")
+    delays = sorted(t - sent[sim] for sim, t in arrived(victim).items())
+    print(f"\nFIGURES flood: {flooded['sent']} messages in {flooded['t'] - began:.2f} s; "
+          f"{len(delays)} of the {len(sent)} good bundles sent meanwhile arrived, "
+          f"median {delays[len(delays) // 2]:.3f} s, at most {delays[-1]:.3f} s after sending")
+    assert delays[len(delays) // 2] < 1.0, "the flood stalled the good peer's bundles"
     time.sleep(0.5)
     assert victim.popen.poll() is None and good.popen.poll() is None
     victim.signal(signal.SIGTERM)
