@@ -182,11 +182,21 @@ class Mesh:
         for channel, sender, data in self._inbox.drain():
             if channel in (TREES, BEST):
                 if len(self._bundles) >= self.config.tree_queue:
-                    self._bundles.popleft()
-                    self._inbox.count("dropped_queue_full")
+                    self._evict_bundle()
                 self._bundles.append((channel, sender, data))
             else:
                 self._receive(channel, sender, data)
+
+    def _evict_bundle(self) -> None:
+        """Make room in the full tree queue: the oldest bundle of a sender that is not a live
+        member goes first, so that a flood under made-up ids cannot push a member's bundles
+        out (it did: 1 of 7 of a good peer's bundles got through a 30,000-message flood)."""
+        with self._lock:
+            alive = set(self._alive)
+        stranger = next((i for i, (_, sender, _) in enumerate(self._bundles)
+                         if sender not in alive), 0)
+        del self._bundles[stranger]
+        self._inbox.count("dropped_queue_full")
 
     def _receive(self, channel: str, sender: str, data: bytes) -> None:
         """Decode, check against the key it came on, and apply one message."""

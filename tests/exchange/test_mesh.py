@@ -120,12 +120,16 @@ def test_hostile_flood_neither_crashes_nor_stalls_a_receiver(spawn):
         return {e["sim"]: e["t"] for e in reversed(p.events("tree"))
                 if e["sender"] == "g" and e["sim"] in sent}
 
-    # at least half of them (in runs here: 24 of 25, 26 of 26), not just a few from before it
-    victim.wait_for(lambda p: 2 * len(arrived(p)) >= len(sent), 10, "the flood's good bundles")
+    # until a bundle the good peer sent after the flood has arrived: those of the flood had
+    # their chance; at least half of them must have come, soon after they were sent
+    last = max(sent)
+    victim.wait_for(lambda p: any(e["sender"] == "g" and e["sim"] > last
+                                  for e in p.events("tree")), 10, "a bundle after the flood")
     delays = sorted(t - sent[sim] for sim, t in arrived(victim).items())
     print(f"\nFIGURES flood: {flooded['sent']} messages in {flooded['t'] - began:.2f} s; "
           f"{len(delays)} of the {len(sent)} good bundles sent meanwhile arrived, "
           f"median {delays[len(delays) // 2]:.3f} s, at most {delays[-1]:.3f} s after sending")
+    assert 2 * len(delays) >= len(sent), "the flood cost most of the good peer's bundles"
     assert delays[len(delays) // 2] < 1.0, "the flood stalled the good peer's bundles"
     time.sleep(0.5)
     assert victim.popen.poll() is None and good.popen.poll() is None
