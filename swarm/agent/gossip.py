@@ -82,7 +82,8 @@ class Lockstep:
     def join(self, expect_peers: int, timeout: float) -> None:
         """Wait (at most ``timeout`` wall seconds) until ``expect_peers`` peers are alive."""
         deadline = wallclock.monotonic() + timeout
-        while len(self.gossip.peers()) < expect_peers and wallclock.monotonic() < deadline:
+        while (len(self.gossip.peers()) < expect_peers and wallclock.monotonic() < deadline
+               and not self.stopped()):
             wallclock.sleep(0.01)
 
     def advance(self, t: float, step: float) -> None:

@@ -28,6 +28,7 @@ from swarm.agent.planner import PLANNERS, cell_costs, route, with_clearance
 from swarm.agent.telemetry import NullRecorder
 from swarm.agent.tree import Tree, TreeFormatError
 from swarm.config import AgentConfig
+from swarm.files import write_atomic
 from swarm.world.labels import Labeler
 from swarm.world.task import belief_accuracy, oracle_costs
 from swarm.world.terrain import KP_CLASSES
@@ -464,12 +465,13 @@ class Agent:
         self._save()
 
     def _checkpoint_path(self) -> Path:
-        return self.out_dir / f"robot{self.cfg.robot}.forest"
+        return checkpoint.forest_path(self.out_dir, self.cfg.robot)
 
     def _resume(self) -> None:
-        path = self._checkpoint_path() if self.out_dir else None
-        if path is not None and path.exists():
-            self.forest = EvolutionaryForest.from_state(checkpoint.load(path))
+        """The saved forest (a robot that does not learn has none); a missing or bad checkpoint
+        is a :class:`~swarm.agent.checkpoint.CheckpointError`."""
+        if self.learns and self.out_dir is not None:
+            self.forest = checkpoint.restore(self._checkpoint_path(), EvolutionaryForest.from_state)
 
     def _save(self) -> None:
         if self.lockstep is not None:
@@ -479,10 +481,8 @@ class Agent:
             return
         if self.learns and self.record.status != "running":
             checkpoint.save(self._checkpoint_path(), self.forest.state_dict())
-        path = self.out_dir / f"robot{self.cfg.robot}.json"
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.record.__dict__, indent=1))
-        tmp.replace(path)
+        write_atomic(self.out_dir / f"robot{self.cfg.robot}.json",
+                     json.dumps(self.record.__dict__, indent=1).encode())
 
     def _telemetry_terrain(self) -> None:
         colours = (np.clip(self.map.appearance[..., :3], 0, 1) * 255).astype(np.uint8)
