@@ -128,6 +128,8 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     agent.add_argument("--out", default="runs/latest", help="folder for record and checkpoint")
     agent.add_argument("--rerun", default="", metavar="FILE.rrd", help="save telemetry here")
     agent.add_argument("--recording-id", default="", help="rerun recording id (default: swarm id)")
+    agent.add_argument("--rerun-connect", default="", metavar="URL",
+                       help="also stream telemetry to this viewer (rerun+http://HOST:PORT/proxy)")
     agent.add_argument("--resume", action="store_true", help="start from the saved forest")
     agent.set_defaults(run=_run_agent)
 
@@ -138,9 +140,11 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     launch.add_argument("--rerun", metavar="FILE.rrd", help="save the merged recording here")
     launch.add_argument("--resume", action="store_true", help="robots start from saved forests")
     launch.set_defaults(run=_run_launch)
-
     demo = sub.add_parser("demo", parents=[common],
                           help="3 robots with exchange on the bands map, recording saved")
+    for parser in (launch, demo):
+        parser.add_argument("--view", action="store_true", help="watch the run live in rerun "
+                            "(native viewer with a display, else a web viewer on 127.0.0.1)")
     demo.set_defaults(run=_run_demo, robots=3, swarm_id=None, out="runs/demo",
                       rerun="runs/demo/demo.rrd", resume=False)
 
@@ -162,8 +166,8 @@ def _run_agent(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     mesh = _mesh(args, agent_id) if cfg.mode == "exchange" else None
-    recorder = (Recorder(args.rerun, args.recording_id or args.swarm_id, agent_id)
-                if args.rerun else None)
+    recorder = (Recorder(args.rerun, args.recording_id or args.swarm_id, agent_id, cfg.robot,
+                         connect=args.rerun_connect or None) if args.rerun else None)
 
     def progress(line: dict) -> None:
         if not args.quiet:
@@ -221,16 +225,64 @@ def _run_launch(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(f"launching {run.robots} robots on {cfg.map} in {cfg.mode} mode, seed {cfg.seed}; "
               f"records in {run.out}", file=sys.stderr)
-    code, records = launch(run.robots, agent_args, Path(run.out), run.swarm_id, run.rerun,
-                           echo=not args.quiet)
-    print(summary_table(records))
-    if run.rerun:
-        print(f"recording saved: {run.rerun} (open it with `rerun {run.rerun}`)")
+    rerun = run.rerun or (str(Path(run.out) / "swarm.rrd") if args.view else "")
+    viewer = _live_view(agent_args, run, cfg) if args.view else None
+    try:
+        code, records = launch(run.robots, agent_args, Path(run.out), run.swarm_id, rerun,
+                               echo=not args.quiet)
+        print(summary_table(records))
+        if rerun:
+            print(f"recording saved: {rerun} (watch it with `swarm view {rerun}`)", flush=True)
+        if viewer is not None:
+            viewer.keep_open()
+    finally:
+        if viewer is not None:
+            viewer.stop()
     for r in records:
         if r["status"] in ("crashed", "missing"):
             print(f"robot{r['robot']} failed ({r['status']}, exit code {r.get('exit_code')}); "
                   f"see {run.out}/robot{r['robot']}.log", file=sys.stderr)
     return code
+
+
+def _live_view(agent_args: dict, run, cfg):
+    """Start a viewer for the run, give it the layout, and have the agents stream to it."""
+    from swarm import view
+
+    try:
+        viewer = view.start_viewer()
+    except view.ViewerError as exc:
+        raise CliError(str(exc)) from None
+    agent_args["rerun_connect"] = viewer.connect
+    view.send_blueprint(viewer.connect, agent_args["recording_id"],
+                        [f"robot{i}" for i in range(run.robots)], _check_map(cfg.map))
+    viewer.announce("watch the run live")
+    return viewer
+
+
+def _add_view_command(sub: argparse._SubParsersAction) -> None:
+    """`swarm view FILE.rrd`: a saved recording in rerun, as `--view` shows a run live."""
+    p = sub.add_parser("view", help="watch a saved recording (native viewer with a display, "
+                       "else a web viewer on 127.0.0.1)")
+    p.add_argument("file", metavar="FILE.rrd", help="a recording, e.g. runs/demo/demo.rrd")
+    p.add_argument("--web", action="store_true", help="the web viewer even with a display")
+
+    def run(args: argparse.Namespace) -> int:
+        from swarm import view
+
+        try:
+            view.check_recording(Path(args.file))
+            viewer = view.start_viewer([Path(args.file)], web=args.web or None)
+        except view.ViewerError as exc:
+            raise CliError(str(exc)) from None
+        try:
+            viewer.announce(f"showing {args.file}")
+            viewer.wait()
+        finally:
+            viewer.stop()
+        return 0
+
+    p.set_defaults(run=run)
 
 
 def _run_demo(args: argparse.Namespace) -> int:
@@ -338,6 +390,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_router_command(sub)
     _add_agent_commands(sub)
     _add_experiment_command(sub)
+    _add_view_command(sub)
     return parser
 
 
@@ -348,7 +401,7 @@ def _interrupt(signum, frame):
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.command in ("launch", "demo", "experiment"):
+    if args.command in ("launch", "demo", "experiment", "view"):
         signal.signal(signal.SIGTERM, _interrupt)   # stop the agents started, as on Ctrl-C
     try:
         return int(args.run(args) or 0)

@@ -93,7 +93,12 @@ def launch(
         _show(agents, final=True)
     records = [_record(out, a) for a in agents]
     if rerun:
-        merge_recordings([out / f"robot{a.robot}.rrd" for a in agents], Path(rerun))
+        from swarm.view import save_blueprint
+        from swarm.world.maps import load_map
+
+        layout = save_blueprint(out / "blueprint.rbl", [f"robot{a.robot}" for a in agents],
+                                load_map(agent_args["map"]))
+        merge_recordings([out / f"robot{a.robot}.rrd" for a in agents] + [layout], Path(rerun))
     failed = interrupted or any(r["status"] in ("crashed", "missing") for r in records)
     return (1 if failed else 0), records
 
@@ -160,13 +165,14 @@ _show.next_line = 0.0
 
 
 def merge_recordings(parts: list[Path], target: Path) -> None:
-    """Join the agents' recordings into one file with ``rerun rrd merge``."""
+    """Join the agents' recordings (and a blueprint) into one file with ``rerun rrd optimize``,
+    which also packs the many small chunks the agents sent into fewer (a third smaller)."""
     parts = [p for p in parts if p.exists() and p.stat().st_size > 0]
     if not parts:
         return
     exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
     target.parent.mkdir(parents=True, exist_ok=True)
-    subprocess.run([exe, "rrd", "merge", *map(str, parts), "-o", str(target)], check=True,
+    subprocess.run([exe, "rrd", "optimize", *map(str, parts), "-o", str(target)], check=True,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=120)
 
 

@@ -85,10 +85,11 @@ def test_three_robots_exchange_trees_within_the_lag_bound_and_record(tmp_path, l
     printed = subprocess.run([str(Path(sys.executable).with_name("rerun")), "rrd", "print",
                               str(rrd)], capture_output=True, text=True, timeout=60).stdout
     for robot in range(3):
-        for entity in ("pose", "trajectory", "path", "belief", "forest/best", "forest/mean",
-                       "forest/size", "events"):
+        for entity in ("pose", "trajectory", "path", "start", "goals", "belief", "forest/best",
+                       "forest/mean", "forest/size", "accuracy", "samples", "adopted", "events"):
             assert f"/robots/robot{robot}/{entity} " in printed, (robot, entity)
-    assert "/terrain " in printed
+    for entity in ("/terrain", "/truth", "/legend", "/viewport"):    # the last: the layout
+        assert f"{entity} " in printed, entity
 
 
 def test_sigkill_of_one_agent_is_reported_and_the_others_finish(tmp_path, launches):

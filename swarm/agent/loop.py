@@ -25,7 +25,7 @@ from swarm.agent.controller import PathFollower, StuckDetector
 from swarm.agent.forest import EvolutionaryForest
 from swarm.agent.gossip import Gossip
 from swarm.agent.planner import NoPath, cell_costs, path_cost, plan, with_clearance
-from swarm.agent.telemetry import NullRecorder
+from swarm.agent.telemetry import NullRecorder, Telemetry
 from swarm.agent.tree import Tree, TreeFormatError
 from swarm.config import AgentConfig
 from swarm.world.labels import Labeler
@@ -89,7 +89,7 @@ class Agent:
         cfg: AgentConfig,
         world: Any,
         gossip: Gossip | None = None,
-        recorder: Any = None,
+        recorder: Telemetry | None = None,
         out_dir: str | Path | None = None,
         resume: bool = False,
         expect_peers: int = 0,
@@ -198,6 +198,7 @@ class Agent:
                 self.record.goal_times.append(round(t, 3))
                 self.telemetry.event(t, f"reached goal {goal + 1}/{len(self.goals)}")
                 goal += 1
+                self.telemetry.goal_reached(t, goal)
                 if goal == len(self.goals):
                     break
                 replan = force = True
@@ -518,11 +519,13 @@ class Agent:
         tmp.replace(path)
 
     def _telemetry_terrain(self) -> None:
-        colours = (np.clip(self.map.appearance[..., :3], 0, 1) * 255).astype(np.uint8)
-        self.telemetry.terrain(colours, self.map.origin, self.map.cell_size)
+        self.telemetry.terrain(self.map)
+        self.telemetry.task(self.map.starts[self.cfg.robot][:2], self.goals)
 
     def _telemetry_tick(self, obs) -> None:
         self.telemetry.pose(obs.time, obs.x, obs.y, obs.yaw)
+        self.telemetry.learning(obs.time, self.record.accuracy[-1][1], self.record.samples,
+                                self.record.trees_adopted)
         if self.gossip is not None:
             self.gossip.publish_pose(obs.time, obs.x, obs.y, obs.yaw)
         if not (self.learns and self.recording) or obs.time < self._next_forest_log:
