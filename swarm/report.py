@@ -118,59 +118,109 @@ def table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def plot_times(rows: list[dict[str, Any]], path: Path) -> None:
-    """Mean exploration time per mode, map and robot count, with 95% intervals (cf. Figure 3)."""
-    _require()
+FIG_DPI = 120
+MIN_WIDTH_IN = 10.5         # 1260 px at FIG_DPI: readable whatever the number of panels
+PANEL_IN = (4.2, 3.4)       # width and height of one map x robot-count panel
+
+
+def _panels(cells: list[tuple[str, int]], title: str, ylabel: str):
+    """A figure with one panel per (map, robot count): robot counts in rows, maps in columns,
+    ``title`` over them all. Returns the figure and {cell: axes}."""
     import matplotlib.pyplot as plt
 
-    maps = sorted({r["map"] for r in rows})
-    fig, axes = plt.subplots(1, len(maps), figsize=(4.2 * len(maps), 3.8), squeeze=False,
-                             sharey=True)
-    for ax, name in zip(axes[0], maps):
-        sub = [r for r in rows if r["map"] == name]
-        modes = [m for m in MODE_ORDER if any(m in r for r in sub)]
-        width = 0.8 / max(len(modes), 1)
-        for i, mode in enumerate(modes):
-            xs = [j + (i - (len(modes) - 1) / 2) * width for j in range(len(sub))]
-            ys = [r[mode]["mean"] if mode in r else np.nan for r in sub]
-            es = [r[mode]["ci"] if mode in r else 0 for r in sub]
-            ax.bar(xs, ys, width, yerr=es, capsize=3, label=mode, color=MODE_COLOUR[mode])
-        ax.set_xticks(range(len(sub)), [f"{r['robots']} robots" for r in sub])
-        ax.set_title(name)
-        ax.grid(axis="y", alpha=0.3)
-    axes[0][0].set_ylabel("exploration time (sim s)")
-    axes[0][-1].legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    maps = sorted({m for m, _ in cells})
+    counts = sorted({n for _, n in cells})
+    width = max(MIN_WIDTH_IN, PANEL_IN[0] * len(maps))
+    fig, axes = plt.subplots(len(counts), len(maps), squeeze=False, sharey=True,
+                             figsize=(width, PANEL_IN[1] * len(counts) + 1.3), layout="constrained")
+    fig.suptitle(title, fontsize=10)
+    grid = {}
+    for i, n in enumerate(counts):
+        for j, name in enumerate(maps):
+            grid[(name, n)] = axes[i][j]
+            axes[i][j].set_title(f"{name}, {n} robots", fontsize=10)
+            axes[i][j].set_visible((name, n) in cells)
+        axes[i][0].set_ylabel(ylabel)
+    return fig, grid
+
+
+def _save(fig, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig.savefig(path, dpi=FIG_DPI)
     plt.close(fig)
+
+
+def times_figure(rows: list[dict[str, Any]]):
+    """Mean exploration time per mode in one panel per map and robot count, with 95% intervals
+    and the number of trials on each bar (cf. Figure 3)."""
+    _require()
+    fig, grid = _panels([(r["map"], r["robots"]) for r in rows],
+                        "Exploration time: sim seconds until every robot of a trial reached all "
+                        "its goals; bar: mean over the trials,\nerror bar: 95% confidence "
+                        "interval of that mean (Student t); n: trials", "exploration time (sim s)")
+    for r in rows:
+        ax = grid[(r["map"], r["robots"])]
+        modes = [m for m in MODE_ORDER if m in r and r[m]["times"]]
+        means = [r[m]["mean"] for m in modes]
+        bars = ax.bar(modes, means, yerr=[r[m]["ci"] for m in modes], capsize=3,
+                      color=[MODE_COLOUR[m] for m in modes])
+        ax.bar_label(bars, [f"n={len(r[m]['times'])}" for m in modes], label_type="center",
+                     fontsize=8, color="white")
+        ax.grid(axis="y", alpha=0.3)
+    return fig
+
+
+def plot_times(rows: list[dict[str, Any]], path: Path) -> None:
+    _save(times_figure(rows), path)
+
+
+def learning_figure(records: list[dict[str, Any]], step: float = 5.0):
+    """Belief accuracy over sim time by mode, in one panel per map and robot count: the mean
+    over trials of each trial's mean over its robots, with the 95% interval of that mean."""
+    _require()
+    ok = [r for r in records if r["status"] == "ok"]
+    fig, grid = _panels(sorted({(r["map"], r["robots"]) for r in ok}),
+                        "Belief accuracy: share of cells whose believed passability class is the "
+                        "true one; line: mean over the trials of each trial's mean\nover its "
+                        "robots (a robot that finished keeps its last value); band: 95% "
+                        "confidence interval of that mean (Student t)", "belief accuracy")
+    for (name, n), ax in grid.items():
+        counts = []
+        for mode in MODE_ORDER:
+            trials = [[c for c in r["accuracy"] if c] for r in ok
+                      if (r["map"], r["robots"], r["mode"]) == (name, n, mode)]
+            trials = [t for t in trials if t]
+            if trials:
+                _accuracy_curve(ax, mode, trials, step)
+                counts.append(f"{mode} {len(trials)}")
+        ax.set_title(f"{name}, {n} robots\ntrials: {', '.join(counts)}", fontsize=10)
+        ax.set_xlabel("sim time (s)")
+        ax.grid(alpha=0.3)
+    handles = {h.get_label(): h for ax in grid.values() for h in ax.get_lines()}
+    fig.legend([handles[m] for m in MODE_ORDER if m in handles],
+               [m for m in MODE_ORDER if m in handles], loc="outside lower center",
+               ncols=len(handles), frameon=False)
+    return fig
+
+
+def _accuracy_curve(ax, mode: str, trials: list[list[list[list[float]]]], step: float) -> None:
+    """One mode's mean curve and band on ``ax`` from each trial's robots' accuracy curves."""
+    end = max(c[-1][0] for curves in trials for c in curves)
+    grid = np.arange(0.0, end + step, step)
+    per_trial = np.array([np.mean([_hold(c, grid) for c in curves], axis=0) for curves in trials])
+    mean = per_trial.mean(axis=0)
+    ax.plot(grid, mean, color=MODE_COLOUR[mode], label=mode)
+    if len(trials) > 1:
+        stats = _require()
+        half = (stats.t.ppf(0.975, len(trials) - 1) * per_trial.std(axis=0, ddof=1)
+                / math.sqrt(len(trials)))
+        ax.fill_between(grid, mean - half, mean + half, color=MODE_COLOUR[mode], alpha=0.2,
+                        linewidth=0)
 
 
 def plot_learning(records: list[dict[str, Any]], path: Path, step: float = 5.0) -> None:
-    """Belief accuracy over sim time, mean over trials and robots, by mode and map."""
-    _require()
-    import matplotlib.pyplot as plt
-
-    maps = sorted({r["map"] for r in records})
-    fig, axes = plt.subplots(1, len(maps), figsize=(4.2 * len(maps), 3.4), squeeze=False,
-                             sharey=True)
-    for ax, name in zip(axes[0], maps):
-        for mode in MODE_ORDER:
-            curves = [c for r in records if r["map"] == name and r["mode"] == mode
-                      and r["status"] == "ok" for c in r["accuracy"] if c]
-            if not curves:
-                continue
-            end = max(c[-1][0] for c in curves)
-            grid = np.arange(0.0, end + step, step)
-            values = np.array([_hold(c, grid) for c in curves])
-            ax.plot(grid, values.mean(axis=0), label=mode, color=MODE_COLOUR[mode])
-        ax.set_title(name)
-        ax.set_xlabel("sim time (s)")
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("belief accuracy (share of cells)")
-    axes[0][-1].legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(learning_figure(records, step), path)
 
 
 def _hold(curve: list[list[float]], grid: np.ndarray) -> np.ndarray:

@@ -82,6 +82,35 @@ def test_statistics_table_and_plots(tmp_path):
         assert (tmp_path / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_plots_say_what_they_show_with_n_and_robot_counts_and_legends_off_the_data(tmp_path):
+    from PIL import Image
+
+    records = [r for name in ("bands", "islands") for n in (2, 3)
+               for mode, times in (("solo", [200.0, 210.0, 190.0]), ("exchange", [150.0, 160.0]),
+                                   ("oracle", [100.0]))
+               for r in synthetic(mode, times, name=name, n=n)]
+    times = report.times_figure(report.comparisons(records))
+    cells = ["bands, 2 robots", "bands, 3 robots", "islands, 2 robots", "islands, 3 robots"]
+    assert sorted(ax.get_title() for ax in times.axes) == cells
+    caption = times.get_suptitle()
+    assert "95% confidence interval" in caption and "n: trials" in caption
+    labels = {t.get_text() for ax in times.axes for t in ax.texts}
+    assert labels == {"n=3", "n=2", "n=1"}
+    learning = report.learning_figure(records)
+    assert sorted(ax.get_title().split("\n")[0] for ax in learning.axes) == cells
+    assert all("trials: solo 3, exchange 2, oracle 1" in ax.get_title() for ax in learning.axes)
+    assert "band: 95% confidence interval" in learning.get_suptitle()
+    learning.canvas.draw()
+    (legend,) = learning.legends
+    box = legend.get_window_extent()
+    assert [t.get_text() for t in legend.get_texts()] == ["solo", "exchange", "oracle"]
+    assert not any(box.overlaps(ax.get_window_extent()) for ax in learning.axes)
+    one_cell = [r for r in records if (r["map"], r["robots"]) == ("bands", 2)]
+    report.write(one_cell, tmp_path)
+    for png in ("times.png", "learning.png"):
+        assert Image.open(tmp_path / png).width >= 1200, png
+
+
 def test_a_real_protocol_runs_and_resumes(tmp_path):
     protocol = experiment.Protocol(maps=("bands",), robots=(2,), modes=("oracle",), trials=1,
                                    time_limit=150.0)
