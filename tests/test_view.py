@@ -113,3 +113,74 @@ def test_swarm_view_prints_the_url_of_a_web_viewer_without_a_display_and_stops_o
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+
+
+def lines_until(proc: subprocess.Popen, text: str, timeout: float) -> list[str]:
+    """The lines ``proc`` prints up to the first that contains ``text`` (read on a thread, so
+    that the wait has a timeout)."""
+    import queue
+    import threading
+
+    lines: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(line) for line in proc.stdout],
+                     daemon=True).start()
+    seen: list[str] = []
+    end = time.monotonic() + timeout
+    while not any(text in line for line in seen):
+        try:
+            seen.append(lines.get(timeout=max(0.0, end - time.monotonic())))
+        except queue.Empty:
+            raise AssertionError(f"no {text!r} in {seen} (exit code {proc.poll()})") from None
+    return seen
+
+
+def copy_of_stream(connect: str, path: Path) -> set[str]:
+    """What a viewer at ``connect`` has: pulled into ``path`` by a second rerun (``--save``),
+    stopped once the file stops growing; returns its entity paths and store kinds."""
+    from rerun.chunk import RrdReader
+
+    from swarm.view import free_port, rerun_exe
+
+    copier = subprocess.Popen([rerun_exe(), "--bind", "127.0.0.1", "--port", str(free_port()),
+                               "--connect", connect, "--save", str(path), "--headless"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=True)
+    try:
+        size, end = -1, time.monotonic() + 60
+        while time.monotonic() < end and not (size > 0 and path.stat().st_size == size):
+            size = path.stat().st_size if path.exists() else -1
+            time.sleep(1.0)
+    finally:
+        os.killpg(copier.pid, signal.SIGTERM)
+        copier.wait(timeout=20)
+    reader = RrdReader(path)
+    kinds = {f"store:{s.kind}" for s in reader.recordings() + reader.blueprints()}
+    return kinds | {chunk.entity_path for chunk in reader.stream()}
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")   # the copy is stopped, not closed
+def test_launch_view_streams_the_run_and_its_layout_live_and_still_saves_the_recording(tmp_path):
+    out = tmp_path / "run"
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    proc = subprocess.Popen([str(Path(sys.executable).with_name("swarm")), "launch", "-n", "2",
+                             "--map", "bands", "--mode", "solo", "--time-limit", "20", "--view",
+                             "--out", str(out), "--quiet"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+    try:
+        seen = lines_until(proc, "the run is over", timeout=120)
+        assert "watch the run live: open http://127.0.0.1:" in seen[0]
+        url = seen[0].split("open ", 1)[1].split()[0]
+        grpc = int(url.rsplit("%3A", 1)[1].split("%2F")[0])
+        assert f"swarm view {out / 'swarm.rrd'}" in "".join(seen)
+        assert (out / "swarm.rrd").read_bytes()[:4] == b"RRF2"
+        live = copy_of_stream(f"rerun+http://127.0.0.1:{grpc}/proxy", tmp_path / "copy.rrd")
+        assert {"store:recording", "store:blueprint", "/terrain", "/truth"} <= live
+        for robot in ("robot0", "robot1"):
+            assert {f"/robots/{robot}/{e}" for e in ("trajectory", "pose", "samples")} <= live
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 0
+        assert not listening(grpc), "the viewer outlived the launcher"
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
