@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import importlib.util
 import os
+import re
 import shutil
 import signal
 import socket
@@ -22,6 +23,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 from urllib.parse import quote
 
 from swarm.agent.telemetry import APPLICATION_ID, MAP_LAYERS, SERIES, TIMELINE
@@ -29,6 +31,7 @@ from swarm.world.maps import Map
 
 RRD_MAGIC = b"RRF2"          # the first bytes of a rerun recording
 VIEWER_START = 30.0          # wall seconds a viewer may take to listen
+NATIVE_GRACE = 3.0           # wall seconds in which a native viewer that cannot draw stops
 UNIT_RANGE = ("forest/best", "forest/mean", "accuracy")   # plotted on 0..1
 
 
@@ -127,6 +130,27 @@ class Viewer:
     proc: subprocess.Popen
     connect: str
     url: str = ""
+    log: Any = None         # the file that takes what the viewer prints
+
+    def error(self) -> str:
+        """The last line the viewer printed (why it stopped), without its colour codes."""
+        self.log.seek(0)
+        lines = self.log.read().decode(errors="replace").strip().splitlines()
+        if not lines:
+            return f"exit code {self.proc.poll()}"
+        return re.sub(r"\x1b\[[0-9;]*m", "", lines[-1])
+
+    def wait_for_port(self, port: int) -> None:
+        end = time.monotonic() + VIEWER_START
+        while time.monotonic() < end:
+            if self.proc.poll() is not None:
+                raise ViewerError(f"the rerun viewer stopped: {self.error()}")
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    return
+            time.sleep(0.1)
+        raise ViewerError(f"the rerun viewer did not listen on port {port} in "
+                          f"{VIEWER_START:.0f} s")
 
     def announce(self, what: str) -> None:
         """Tell the user where to look."""
@@ -162,8 +186,24 @@ class Viewer:
 
 def start_viewer(files: Sequence[Path] = (), web: bool | None = None) -> Viewer:
     """Start a viewer of ``files`` (and of what SDKs stream to it): native where there is a
-    display, unless ``web``; the web viewer otherwise. Returns once it listens."""
-    web = not has_display() if web is None else web
+    display, unless ``web``; the web viewer otherwise, or when the native one cannot draw there
+    (it stops at once, e.g. on a graphics driver without what it needs). Returns once it listens.
+    """
+    if web or (web is None and not has_display()):
+        return _start(files, web=True)
+    try:
+        native = _start(files, web=False)
+        native.proc.wait(timeout=NATIVE_GRACE)
+        reason = f"the native rerun viewer stopped: {native.error()}"
+    except subprocess.TimeoutExpired:
+        return native
+    except ViewerError as exc:
+        reason = str(exc)
+    print(f"{reason}; serving the web viewer instead", file=sys.stderr, flush=True)
+    return _start(files, web=True)
+
+
+def _start(files: Sequence[Path], web: bool) -> Viewer:
     grpc = free_port()
     connect = f"rerun+http://127.0.0.1:{grpc}/proxy"
     cmd = [rerun_exe(), "--bind", "127.0.0.1", "--port", str(grpc)]
@@ -176,29 +216,14 @@ def start_viewer(files: Sequence[Path] = (), web: bool | None = None) -> Viewer:
     log = tempfile.TemporaryFile()   # noqa: SIM115 - the viewer's chatter, read if it fails
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=log,
                             start_new_session=True)
-    viewer = Viewer(proc, connect, url)
+    viewer = Viewer(proc, connect, url, log)
     try:
-        _wait_for_port(proc, log, grpc)
-        if web:
-            _wait_for_port(proc, log, page)
+        for port in (grpc, page) if web else (grpc,):
+            viewer.wait_for_port(port)
     except ViewerError:
         viewer.stop()
         raise
     return viewer
-
-
-def _wait_for_port(proc: subprocess.Popen, log, port: int) -> None:
-    end = time.monotonic() + VIEWER_START
-    while time.monotonic() < end:
-        if proc.poll() is not None:
-            log.seek(0)
-            err = log.read().decode(errors="replace").strip().splitlines()
-            raise ViewerError(f"the rerun viewer stopped: {err[-1] if err else proc.returncode}")
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.1)
-    raise ViewerError(f"the rerun viewer did not listen on port {port} in {VIEWER_START:.0f} s")
 
 
 def check_recording(path: Path) -> None:

@@ -71,6 +71,20 @@ def test_a_web_viewer_serves_on_loopback_and_stops_with_its_children():
     assert not listening(page) and not listening(grpc)
 
 
+def test_with_a_display_the_native_viewer_runs_and_where_it_cannot_the_web_viewer_does(
+        monkeypatch, capsys):
+    """A display that is no X server (nothing listens on :987): the native viewer stops at once,
+    as it does on a graphics driver it cannot draw with, and the web viewer takes over."""
+    assert not Path("/tmp/.X11-unix/X987").exists()
+    monkeypatch.setenv("DISPLAY", ":987")
+    viewer = start_viewer()
+    try:
+        assert viewer.url.startswith("http://127.0.0.1:")
+        assert "serving the web viewer instead" in capsys.readouterr().err
+    finally:
+        viewer.stop()
+
+
 @pytest.mark.parametrize("content, message", [(None, "cannot read"),
                                               (b"not a recording", "not a rerun recording")])
 def test_view_refuses_what_is_no_recording_in_one_line(tmp_path, capsys, content, message):
