@@ -38,32 +38,43 @@ def screenshot(url: str, out: Path, size: tuple[int, int] = (1600, 1000),
     ``timeout`` wall seconds pass; the last one is written to ``out``. ``settle``: seconds to
     wait once ready, for the last frames to draw. Returns the pixels and the seconds it took."""
     from PIL import Image
+    from playwright.sync_api import TimeoutError as PageTimeout
     from playwright.sync_api import sync_playwright
 
     exe = chromium()
     if exe is None:
         raise RuntimeError("no chromium found: apt-get install chromium")
     started = time.monotonic()
+    deadline = started + timeout
     with tempfile.TemporaryDirectory() as profile, sync_playwright() as p:
         browser = p.chromium.launch_persistent_context(
             profile, executable_path=exe, headless=True, args=CHROMIUM_FLAGS,
             viewport={"width": size[0], "height": size[1]})
         try:
             page = browser.new_page()
-            page.goto(url)
+            page.goto(url, timeout=timeout * 1000)
 
-            def shot() -> np.ndarray:
-                return np.asarray(Image.open(BytesIO(page.screenshot())).convert("RGB"))
+            def shot(path: Path | None = None) -> np.ndarray | None:
+                """The page now, or None if drawing it took past the deadline (a busy machine
+                draws the viewer slowly in software)."""
+                try:
+                    png = page.screenshot(path=path, timeout=max(1.0, deadline - time.monotonic())
+                                          * 1000)
+                except PageTimeout:
+                    return None
+                return np.asarray(Image.open(BytesIO(png)).convert("RGB"))
 
             pixels = shot()
-            while not ready(pixels) and time.monotonic() - started < timeout:
+            while (pixels is None or not ready(pixels)) and time.monotonic() < deadline:
                 page.wait_for_timeout(POLL * 1000)
                 pixels = shot()
             page.wait_for_timeout(settle * 1000)
-            image = page.screenshot(path=str(out))
-            pixels = np.asarray(Image.open(BytesIO(image)).convert("RGB"))
+            deadline = time.monotonic() + timeout        # the last one may take its time too
+            pixels = shot(out)
         finally:
             browser.close()
+    if pixels is None:
+        raise RuntimeError(f"the page {url} did not draw in {timeout:.0f} s")
     return pixels, time.monotonic() - started
 
 
