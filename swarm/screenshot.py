@@ -36,7 +36,8 @@ def screenshot(url: str, out: Path, size: tuple[int, int] = (1600, 1000),
                timeout: float = 150.0, settle: float = 4.0) -> tuple[np.ndarray, float]:
     """Open ``url`` and take screenshots until ``ready(pixels)`` (H x W x 3 uint8) holds or
     ``timeout`` wall seconds pass; the last one is written to ``out``. ``settle``: seconds to
-    wait once ready, for the last frames to draw. Returns the pixels and the seconds it took."""
+    wait once ready for the last frames to draw, and then take one more (0: keep the ready one).
+    Returns the pixels and the seconds it took."""
     from PIL import Image
     from playwright.sync_api import TimeoutError as PageTimeout
     from playwright.sync_api import sync_playwright
@@ -54,12 +55,11 @@ def screenshot(url: str, out: Path, size: tuple[int, int] = (1600, 1000),
             page = browser.new_page()
             page.goto(url, timeout=timeout * 1000)
 
-            def shot(path: Path | None = None) -> np.ndarray | None:
+            def shot() -> np.ndarray | None:
                 """The page now, or None if drawing it took past the deadline (a busy machine
                 draws the viewer slowly in software)."""
                 try:
-                    png = page.screenshot(path=path, timeout=max(1.0, deadline - time.monotonic())
-                                          * 1000)
+                    png = page.screenshot(timeout=max(1.0, deadline - time.monotonic()) * 1000)
                 except PageTimeout:
                     return None
                 return np.asarray(Image.open(BytesIO(png)).convert("RGB"))
@@ -68,13 +68,15 @@ def screenshot(url: str, out: Path, size: tuple[int, int] = (1600, 1000),
             while (pixels is None or not ready(pixels)) and time.monotonic() < deadline:
                 page.wait_for_timeout(POLL * 1000)
                 pixels = shot()
-            page.wait_for_timeout(settle * 1000)
-            deadline = time.monotonic() + timeout        # the last one may take its time too
-            pixels = shot(out)
+            if settle > 0:
+                page.wait_for_timeout(settle * 1000)
+                deadline = time.monotonic() + timeout    # the last one may take its time too
+                pixels = shot()
         finally:
             browser.close()
     if pixels is None:
         raise RuntimeError(f"the page {url} did not draw in {timeout:.0f} s")
+    Image.fromarray(pixels).save(out)
     return pixels, time.monotonic() - started
 
 
@@ -91,8 +93,9 @@ MAP_REGION = (0.03, 0.47, 0.07, 0.66)            # x0, x1, y0, y1
 PLOTS_REGION = (0.50, 1.00, 0.04, 0.73)
 PLOT_ROWS, PLOT_COLUMNS = 3, 2
 PLOT_INSIDE = (0.08, 0.60, 0.15, 0.90)           # of each plot: left of its legend, under title
-MIN_LINE = 80                                    # pixels across that make a drawn way, not a mark
+MIN_LINE = 0.05                                  # of the width: a drawn way, not a mark
 MIN_CURVE = 30                                   # pixels of a robot's colour that make its curve
+THIN = 0.0025          # of the width: erosions that wipe out a way (4 px at 1600) but no dot
 
 
 def _crop(pixels: np.ndarray, region: tuple[float, float, float, float]) -> np.ndarray:
@@ -101,19 +104,17 @@ def _crop(pixels: np.ndarray, region: tuple[float, float, float, float]) -> np.n
     return pixels[int(y0 * h) : int(y1 * h), int(x0 * w) : int(x1 * w)]
 
 
-def _longest_stroke(mask: np.ndarray) -> float:
-    """The diagonal in pixels of the largest connected patch of ``mask`` that is a stroke (a
-    line covers little of its bounding box; a marker or a label fills it)."""
+def _longest_stroke(mask: np.ndarray, thin: int) -> float:
+    """The diagonal in pixels of the largest connected patch of the thin parts of ``mask``:
+    lines stay, filled marks (goals, the pose arrow's head) go, and text falls apart in letters."""
     from scipy import ndimage
 
-    labels, n = ndimage.label(mask, structure=np.ones((3, 3)))
-    best = 0.0
-    for box, index in zip(ndimage.find_objects(labels), range(1, n + 1)):
-        height, width = box[0].stop - box[0].start, box[1].stop - box[1].start
-        fill = np.sum(labels[box] == index) / (height * width)
-        if fill < 0.35:
-            best = max(best, float(np.hypot(height, width)))
-    return best
+    opened = ndimage.binary_dilation(ndimage.binary_erosion(mask, iterations=thin),
+                                     iterations=thin)
+    labels, _ = ndimage.label(mask & ~opened, structure=np.ones((3, 3)))
+    boxes = ndimage.find_objects(labels)
+    return max((float(np.hypot(b[0].stop - b[0].start, b[1].stop - b[1].start)) for b in boxes),
+               default=0.0)
 
 
 def robots_missing(pixels: np.ndarray, colours: list[np.ndarray]) -> list[str]:
@@ -128,8 +129,8 @@ def robots_missing(pixels: np.ndarray, colours: list[np.ndarray]) -> list[str]:
              for r in range(PLOT_ROWS) for c in range(PLOT_COLUMNS)]
     for robot, colour in enumerate(colours):
         near = np.all(np.abs(the_map.astype(int) - colour.astype(int)) <= 40, axis=-1)
-        stroke = _longest_stroke(near)
-        if stroke < MIN_LINE:
+        stroke = _longest_stroke(near, max(1, round(THIN * pixels.shape[1])))
+        if stroke < MIN_LINE * pixels.shape[1]:
             problems.append(f"robot{robot}: no way drawn on the map (longest stroke {stroke:.0f} "
                             f"px of {near.sum()} px in its colour)")
         for k, cell in enumerate(cells):

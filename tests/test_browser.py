@@ -16,6 +16,7 @@ from swarm.screenshot import chromium, robots_missing, screenshot
 from swarm.world.render import robot_colour
 
 ROBOTS = 3
+SIZE = (1280, 800)      # a quarter of the pixels of 1600 x 1000 less: half the time when busy
 
 if chromium() is None and not os.environ.get("CI"):
     pytest.skip("no chromium here (CI installs it): apt-get install chromium",
@@ -42,8 +43,8 @@ def test_the_web_viewer_shows_each_robots_way_on_the_map_and_one_curve_per_robot
         assert "open http://127.0.0.1:" in line, line + proc.stderr.read()
         url = line.split("open ", 1)[1].split()[0]
         colours = [robot_colour(i) for i in range(ROBOTS)]
-        pixels, seconds = screenshot(url, tmp_path / "viewer.png", timeout=130,
-                                     ready=lambda p: not robots_missing(p, colours))
+        pixels, seconds = screenshot(url, tmp_path / "viewer.png", size=SIZE, settle=0,
+                                     timeout=140, ready=lambda p: not robots_missing(p, colours))
         problems = robots_missing(pixels, colours)
         assert not problems, f"{tmp_path / 'viewer.png'}: {problems}"
     finally:
