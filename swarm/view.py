@@ -13,8 +13,6 @@ import contextlib
 import importlib.util
 import os
 import re
-import shutil
-import signal
 import socket
 import subprocess
 import sys
@@ -104,16 +102,14 @@ def has_display() -> bool:
 
 
 def rerun_exe() -> str:
-    """The rerun viewer's own binary in the rerun-cli package (the ``rerun`` script is a Python
-    wrapper that starts it as a child, which would outlive the wrapper by a moment), else the
-    ``rerun`` of this environment or of PATH."""
+    """The rerun viewer's own binary in the rerun-cli package that rerun-sdk installs (the
+    ``rerun`` script is a Python wrapper that starts it as a child, which would outlive a stopped
+    wrapper)."""
     spec = importlib.util.find_spec("rerun_cli")
-    if spec is not None and spec.origin is not None:
-        binary = Path(spec.origin).with_name("rerun")
-        if binary.exists():
-            return str(binary)
-    beside = Path(sys.executable).with_name("rerun")
-    return str(beside) if beside.exists() else (shutil.which("rerun") or "rerun")
+    binary = Path(spec.origin).with_name("rerun") if spec and spec.origin else None
+    if binary is None or not binary.exists():
+        raise ViewerError("rerun-sdk's viewer (the rerun_cli package) is not installed")
+    return str(binary)
 
 
 def free_port() -> int:
@@ -173,14 +169,12 @@ class Viewer:
         self.wait()
 
     def stop(self) -> None:
-        """Stop the viewer and its children (``rerun`` starts one): its own process group."""
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(self.proc.pid, signal.SIGTERM)
+        """Stop the viewer (SIGTERM, then SIGKILL after 10 s)."""
+        self.proc.terminate()
         try:
             self.proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.kill()
             self.proc.wait()
 
 
@@ -214,8 +208,8 @@ def _start(files: Sequence[Path], web: bool) -> Viewer:
         url = f"http://127.0.0.1:{page}/?url={quote(connect, safe='')}"
     cmd += [str(f) for f in files]
     log = tempfile.TemporaryFile()   # noqa: SIM115 - the viewer's chatter, read if it fails
-    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=log,
-                            start_new_session=True)
+    # in the caller's process group: whatever stops the caller's group stops its viewer too
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=log)
     viewer = Viewer(proc, connect, url, log)
     try:
         for port in (grpc, page) if web else (grpc,):
