@@ -167,6 +167,8 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     agent.add_argument("--out", default="runs/latest", help="folder for record and checkpoint")
     agent.add_argument("--rerun", default="", metavar="FILE.rrd", help="save telemetry here")
     agent.add_argument("--recording-id", default="", help="rerun recording id (default: swarm id)")
+    agent.add_argument("--rerun-connect", default="", metavar="URL",
+                       help="also stream telemetry to this viewer (rerun+http://HOST:PORT/proxy)")
     agent.add_argument("--resume", action="store_true", help="start from the saved forest")
     agent.add_argument("--parent-pid", type=int, metavar="PID", help="stop (checkpointing, "
                        "the record final) once process PID is no longer this one's parent: "
@@ -185,9 +187,11 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     launch.add_argument("--max-restarts", type=_positive_int, default=3,
                         help="restarts of one robot at most (default 3)")
     launch.set_defaults(run=_run_launch)
-
     demo = sub.add_parser("demo", parents=[common],
                           help="3 robots with exchange on the bands map, recording saved")
+    for parser in (launch, demo):
+        parser.add_argument("--view", action="store_true", help="watch the run live in rerun "
+                            "(native viewer with a display, else a web viewer on 127.0.0.1)")
     demo.set_defaults(run=_run_demo, robots=3, swarm_id=None, out="runs/demo",
                       rerun="runs/demo/demo.rrd", resume=False, restart="off", max_restarts=3)
 
@@ -250,8 +254,8 @@ def _agent(args: argparse.Namespace, output: _Output) -> int:
     world_seed, _ = robot_seeds(cfg.seed, cfg.robot)
     world = World(_check_map(cfg.map), start=cfg.robot, seed=world_seed)
     mesh = _open_mesh(mesh_config) if mesh_config is not None else None
-    recorder = (Recorder(args.rerun, args.recording_id or args.swarm_id, agent_id)
-                if args.rerun else None)
+    recorder = (Recorder(args.rerun, args.recording_id or args.swarm_id, agent_id, cfg.robot,
+                         connect=args.rerun_connect or None) if args.rerun else None)
     try:
         agent = Agent(cfg, world, gossip=mesh, recorder=recorder, out_dir=out,
                       resume=args.resume, expect_peers=args.expect_peers, progress=output.line)
@@ -372,12 +376,20 @@ def _run_launch(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(f"launching {run.robots} robots on {cfg.map} in {cfg.mode} mode, seed {cfg.seed}; "
               f"records in {run.out}", file=sys.stderr)
-    code, records = launch(run.robots, agent_args, out, run.swarm_id, run.rerun,
-                           echo=not args.quiet,
-                           restart=RestartPolicy(args.restart, args.max_restarts))
-    print(summary_table(records))
-    if run.rerun:
-        print(f"recording saved: {run.rerun} (open it with `rerun {run.rerun}`)")
+    rerun = run.rerun or (str(out / "swarm.rrd") if args.view else "")
+    viewer = _live_view(agent_args, run, cfg) if args.view else None
+    try:
+        code, records = launch(run.robots, agent_args, out, run.swarm_id, rerun,
+                               echo=not args.quiet,
+                               restart=RestartPolicy(args.restart, args.max_restarts))
+        print(summary_table(records))
+        if rerun:
+            print(f"recording saved: {rerun} (watch it with `swarm view {rerun}`)", flush=True)
+        if viewer is not None:
+            viewer.keep_open()
+    finally:
+        if viewer is not None:
+            viewer.stop()
     for r in records:
         for k, earlier in enumerate(r.get("restarts", []), 1):
             print(f"robot{r['robot']} restarted ({k}) after exit code {earlier['exit_code']}"
@@ -387,6 +399,46 @@ def _run_launch(args: argparse.Namespace) -> int:
             print(f"robot{r['robot']} failed ({r['status']}, exit code {r.get('exit_code')})"
                   f"{reason}; see {run.out}/robot{r['robot']}.log", file=sys.stderr)
     return code
+
+
+def _live_view(agent_args: dict, run, cfg):
+    """Start a viewer for the run, give it the layout, and have the agents stream to it."""
+    from swarm import view
+
+    try:
+        viewer = view.start_viewer()
+    except view.ViewerError as exc:
+        raise CliError(str(exc)) from None
+    agent_args["rerun_connect"] = viewer.connect
+    view.send_blueprint(viewer.connect, agent_args["recording_id"],
+                        [f"robot{i}" for i in range(run.robots)], _check_map(cfg.map))
+    viewer.announce("watch the run live")
+    return viewer
+
+
+def _add_view_command(sub: argparse._SubParsersAction) -> None:
+    """`swarm view FILE.rrd`: a saved recording in rerun, as `--view` shows a run live."""
+    p = sub.add_parser("view", help="watch a saved recording (native viewer with a display, "
+                       "else a web viewer on 127.0.0.1)")
+    p.add_argument("file", metavar="FILE.rrd", help="a recording, e.g. runs/demo/demo.rrd")
+    p.add_argument("--web", action="store_true", help="the web viewer even with a display")
+
+    def run(args: argparse.Namespace) -> int:
+        from swarm import view
+
+        try:
+            view.check_recording(Path(args.file))
+            viewer = view.start_viewer([Path(args.file)], web=args.web or None)
+        except view.ViewerError as exc:
+            raise CliError(str(exc)) from None
+        try:
+            viewer.announce(f"showing {args.file}")
+            viewer.wait()
+        finally:
+            viewer.stop()
+        return 0
+
+    p.set_defaults(run=run)
 
 
 def _run_demo(args: argparse.Namespace) -> int:
@@ -519,6 +571,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_router_command(sub)
     _add_agent_commands(sub)
     _add_experiment_command(sub)
+    _add_view_command(sub)
     return parser
 
 
@@ -529,7 +582,7 @@ def _interrupt(signum, frame):
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.command in ("launch", "demo", "experiment", "agent"):
+    if args.command in ("launch", "demo", "experiment", "agent", "view"):
         # stop the agents started, as on Ctrl-C (an agent's run replaces it: it checkpoints)
         signal.signal(signal.SIGTERM, _interrupt)
     try:
