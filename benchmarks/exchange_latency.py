@@ -15,8 +15,10 @@ zenoh's callback, which copies the payload out (the same hand-off as the mesh's;
 callback itself is printed too), on a publisher with the QoS of the mesh's (blocking congestion
 control, express). A table of in-situ stage times (encode, put, arrival at the receiver's
 callback, start and length of decode) shows where a bundle's time goes. The clock-tick row
-shows the mesh's own path (publisher, callback, inbox, wake-up of the receiving loop, decode) with
-a message too small for the codec to matter. Targets: 20-tree decode < 1 ms; ours <= 1.5x raw p50.
+shows the mesh's own path (publisher, callback, signature check, inbox, wake-up of the receiving
+loop, decode) with a message too small for the codec to matter. Every message of ours is signed
+and verified (wire v4); the raw puts carry the same bytes unchecked. Targets: 20-tree decode
+< 1 ms; ours <= 1.5x raw p50.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import json
 import struct
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections import deque
@@ -38,6 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from swarm.exchange import codec  # noqa: E402
 from swarm.exchange.config import MeshConfig, local_endpoints  # noqa: E402
+from swarm.exchange.credentials import ROSTER, Identity, Roster, provision  # noqa: E402
 from swarm.exchange.inbox import Inbox  # noqa: E402
 from swarm.exchange.mesh import Mesh  # noqa: E402
 from swarm.exchange.testing import random_samples, random_tree  # noqa: E402
@@ -99,12 +103,22 @@ def codec_figures(offers: list[dict]) -> dict:
     data1 = codec.encode_trees("tx", 1, 0.0, one)
     data20 = codec.encode_trees("tx", 1, 0.0, twenty)
     nodes = sum(len(o["tree"]["feature"]) for o in twenty)
+    key = Identity.generate("tx")
+    roster = Roster({"tx": key.public_key})
+    clock = codec.encode_clock("tx", 1, 0.0)
     per = {
+        "sign_us_clock": timeit(lambda: key.sign(clock), 500) * 1e6,
+        "verify_us_clock": timeit(lambda: roster.verify("tx", key.sign(clock), clock), 500) * 1e6,
+        "sign_us_bundle_1": timeit(lambda: key.sign(data1), 500) * 1e6,
+        "sign_us_bundle_20": timeit(lambda: key.sign(data20), 200) * 1e6,
         "encode_us_per_tree_1": timeit(lambda: codec.encode_trees("tx", 1, 0.0, one), 500) * 1e6,
         "decode_us_per_tree_1": timeit(lambda: codec.decode(data1), 500) * 1e6,
         "encode_ms_bundle_20": timeit(lambda: codec.encode_trees("tx", 1, 0.0, twenty), 200) * 1e3,
         "decode_ms_bundle_20": timeit(lambda: codec.decode(data20), 200) * 1e3,
     }
+    signature = key.sign(data20)
+    per["verify_us_bundle_20"] = timeit(lambda: roster.verify("tx", signature, data20), 200) * 1e6
+    per["verify_us_clock"] -= per["sign_us_clock"]
     per["encode_us_per_tree_20"] = per["encode_ms_bundle_20"] * 1e3 / 20
     per["decode_us_per_tree_20"] = per["decode_ms_bundle_20"] * 1e3 / 20
     per["bytes_20"] = len(data20)
@@ -116,7 +130,7 @@ def codec_figures(offers: list[dict]) -> dict:
 # ------------------------------------------------------------------------------------ receiver
 
 
-def receiver(listen: str, connect: str) -> None:
+def receiver(listen: str, connect: str, keys: str) -> None:
     """Child process: take bundles over the mesh and raw puts; print JSON figures at the end."""
     raw: dict[int, list[float]] = {n: [] for n in (0, *CODES)}  # 0: clock-sized messages
     raw_cb: dict[int, list[float]] = {n: [] for n in (0, *CODES)}  # at zenoh's callback
@@ -170,7 +184,7 @@ def receiver(listen: str, connect: str) -> None:
     ours: dict[int, list[float]] = {n: [] for n in (0, *CODES)}
     flood: list[float] = []
     last_clock = 0.0
-    with Mesh(config) as mesh:
+    with Mesh(config, Identity.load(f"{keys}/rx.key"), Roster.load(f"{keys}/{ROSTER}")) as mesh:
         subs = [
             mesh.session.declare_subscriber(f"{SWARM}/raw", on_raw),
             mesh.session.declare_subscriber(f"{SWARM}/done", lambda s: done.append(1)),
@@ -225,6 +239,10 @@ def run(count: int, seconds: float) -> None:
               f"{figures['bytes_per_node']:.1f} bytes/node, decode "
               f"{figures['decode_ms_bundle_20']:.3f} ms (target < 1 ms), "
               f"encode {figures['encode_ms_bundle_20']:.3f} ms")  # fmt: skip
+        print(f"  Ed25519: sign {figures['sign_us_bundle_1']:.0f} us (1-tree bundle), "
+              f"{figures['sign_us_bundle_20']:.0f} us (20-tree), verify "
+              f"{figures['verify_us_bundle_20']:.0f} us (20-tree); a clock tick: sign "
+              f"{figures['sign_us_clock']:.0f} us, verify {figures['verify_us_clock']:.0f} us")
 
     codec_times = {}
     for code in CODES:
@@ -233,15 +251,18 @@ def run(count: int, seconds: float) -> None:
         codec_times[code] = (timeit(lambda o=offers: codec.encode_trees("tx", 0, 0.0, o), 100)
                              + timeit(lambda d=data: codec.decode(d), 100)) * 1e6  # fmt: skip
     plan = local_endpoints(2)
+    keys = tempfile.TemporaryDirectory()
+    provision(keys.name, ["tx", "rx", "flood"])
     child = subprocess.Popen(
-        [sys.executable, __file__, "--receiver", plan[1].listen, plan[0].listen],
+        [sys.executable, __file__, "--receiver", plan[1].listen, plan[0].listen, keys.name],
         stdout=subprocess.PIPE, text=True,
     )  # fmt: skip
+    tx = Identity.load(f"{keys.name}/tx.key")
     try:
         assert json.loads(child.stdout.readline())["ready"]
         config = MeshConfig(swarm_id=SWARM, agent_id="tx", listen=[plan[0].listen],
                             connect=[plan[1].listen])  # fmt: skip
-        with Mesh(config) as mesh:
+        with Mesh(config, tx, Roster.load(f"{keys.name}/{ROSTER}")) as mesh:
             deadline = time.monotonic() + 20
             while "rx" not in mesh.peers() and time.monotonic() < deadline:
                 time.sleep(0.01)
@@ -249,7 +270,7 @@ def run(count: int, seconds: float) -> None:
             raw_pub = session.declare_publisher(  # the QoS of the mesh's tree publisher
                 f"{SWARM}/raw", congestion_control=zenoh.CongestionControl.BLOCK, express=True
             )
-            tiny = codec.encode_clock("tx", 0, 0.0)
+            tiny = codec.encode_clock("tx", 0, 0.0, tx.sign)
             publish: dict[int, list[float]] = {n: [] for n in CODES}  # encode + put, in situ
             encodes: dict[int, list[float]] = {n: [] for n in CODES}  # encode alone, in situ
             encode = codec.encode_trees
@@ -268,7 +289,7 @@ def run(count: int, seconds: float) -> None:
                 time.sleep(0.004)
             for code in CODES:
                 offers = bundle(code)
-                data = codec.encode_trees("tx", 0, 0.0, offers)
+                data = codec.encode_trees("tx", 0, 0.0, offers, tx.sign)
                 for _ in range(count):
                     sent = time.monotonic()
                     mesh.publish_trees(offers, sent)
@@ -277,12 +298,14 @@ def run(count: int, seconds: float) -> None:
                     raw_pub.put(data, attachment=struct.pack("<Id", code, time.monotonic()))
                     time.sleep(0.004)
             codec.encode_trees = encode
-            flood_sent = flood(session, plain[:5], seconds)
+            flood_sent = flood(session, plain[:5], seconds,
+                               Identity.load(f"{keys.name}/flood.key"))
             time.sleep(0.5)
             session.put(f"{SWARM}/done", b"")
             result = json.loads(child.stdout.readline())
     finally:
         child.wait(timeout=30)
+        keys.cleanup()
 
     print(f"one-way latency, {count} messages each, p50 / p99 in microseconds:")
     for n in (0, *CODES):
@@ -292,10 +315,10 @@ def run(count: int, seconds: float) -> None:
         p50o, p99o = np.percentile(ours, [50, 99])
         p50r, p99r = np.percentile(raw, [50, 99])
         if n == 0:
-            what = f"clock tick ({len(codec.encode_clock('tx', 0, 0.0))} B)"
+            what = f"clock tick ({len(tiny)} B)"
             extra = ""
         else:
-            data = codec.encode_trees("tx", 0, 0.0, bundle(n))
+            data = codec.encode_trees("tx", 0, 0.0, bundle(n), tx.sign)
             what = f"{label(n)} ({len(data)} B)"
             codec_us = codec_times[n]
             extra = (f"; ours minus encode+decode ({codec_us:.0f} us): "
@@ -321,10 +344,13 @@ def run(count: int, seconds: float) -> None:
               f"oldest-first); receiver counters {result['counters']}")  # fmt: skip
 
 
-def flood(session: zenoh.Session, offers: list[dict], seconds: float) -> int:
-    """Put pre-encoded 5-tree bundles (fresh seq each) on the mesh's tree key as fast as we can."""
-    data = bytearray(codec.encode_trees("flood", FLOOD_SEQ0, 0.0, offers))
+def flood(session: zenoh.Session, offers: list[dict], seconds: float, key: Identity) -> int:
+    """Put pre-encoded 5-tree bundles of a member (fresh seq and signature each) on the mesh's
+    tree key as fast as we can."""
+    offers = [{**offer, "origin": "flood"} for offer in offers]
+    data = bytearray(codec.encode_trees("flood", FLOOD_SEQ0, 0.0, offers, key.sign))
     at = data.index(b"\xa3seq\xcf") + 5
+    context = f"swarm/{SWARM}/".encode()
     publisher = session.declare_publisher(
         f"swarm/{SWARM}/trees/flood", congestion_control=zenoh.CongestionControl.BLOCK
     )
@@ -332,6 +358,7 @@ def flood(session: zenoh.Session, offers: list[dict], seconds: float) -> int:
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         data[at : at + 8] = struct.pack(">Q", FLOOD_SEQ0 + sent)
+        data[-codec.SIG_BYTES :] = key.sign(context + bytes(data[: -codec.SIG_BYTES]))
         publisher.put(bytes(data))
         sent += 1
     return sent
@@ -342,7 +369,7 @@ def main() -> None:
     parser.add_argument("--count", type=int, default=300, help="bundles per size for latency")
     parser.add_argument("--seconds", type=float, default=3.0, help="length of the intake flood")
     parser.add_argument(
-        "--receiver", nargs=2, metavar=("LISTEN", "CONNECT"), help=argparse.SUPPRESS
+        "--receiver", nargs=3, metavar=("LISTEN", "CONNECT", "KEYS"), help=argparse.SUPPRESS
     )
     args = parser.parse_args()
     if args.receiver:

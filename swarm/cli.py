@@ -69,6 +69,32 @@ def _add_router_command(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(run=run)
 
 
+def _add_keys_command(sub: argparse._SubParsersAction) -> None:
+    """`swarm keys` (owned by swarm.exchange): a swarm's credentials, for hosts to share."""
+    parser = sub.add_parser("keys", help="make a swarm's credentials: a roster of public keys "
+                            "and one private key per robot")
+    parser.add_argument("-n", "--robots", type=int, default=3,
+                        help="robots robot0..robot(N-1) (default 3)")
+    parser.add_argument("--ids", help="comma-separated agent ids instead of robot0..")
+    parser.add_argument("--out", default="keys", help="folder to write (default keys)")
+
+    def run(args: argparse.Namespace) -> int:
+        from swarm.exchange.credentials import provision
+
+        ids = _names(args.ids) or tuple(f"robot{i}" for i in range(args.robots))
+        if not ids or args.robots < 1:
+            raise CliError("keys: need at least one robot")
+        try:
+            roster = provision(args.out, ids)
+        except (OSError, ValueError) as exc:
+            raise CliError(f"keys: {exc}") from None
+        print(f"wrote {roster} and a private key <id>.key for each of {', '.join(ids)}: "
+              f"the roster goes to every host, each key to its robot's host only")
+        return 0
+
+    parser.set_defaults(run=run)
+
+
 def _run_options() -> argparse.ArgumentParser:
     """Options shared by every command that runs robots: config file and its common overrides."""
     common = argparse.ArgumentParser(add_help=False)
@@ -123,6 +149,10 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     agent.add_argument("--connect", default="", help="zenoh endpoints to connect to, "
                        "comma-separated")
     agent.add_argument("--zenoh-config", metavar="FILE", help="a zenoh json5 config file")
+    agent.add_argument("--key", metavar="FILE", help="this robot's private key (exchange mode; "
+                       "`swarm keys` makes one per robot)")
+    agent.add_argument("--roster", metavar="FILE", help="the swarm's roster of public keys "
+                       "(exchange mode)")
     agent.add_argument("--expect-peers", type=int, default=0,
                        help="wait (up to a minute) for this many peers before starting")
     agent.add_argument("--out", default="runs/latest", help="folder for record and checkpoint")
@@ -137,12 +167,14 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     launch.add_argument("--out", help="folder for records, logs, checkpoints")
     launch.add_argument("--rerun", metavar="FILE.rrd", help="save the merged recording here")
     launch.add_argument("--resume", action="store_true", help="robots start from saved forests")
+    launch.add_argument("--keys", metavar="DIR", help="the robots' credentials (roster.json, "
+                        "robotI.key; default: new ones in OUT/keys)")
     launch.set_defaults(run=_run_launch)
 
     demo = sub.add_parser("demo", parents=[common],
                           help="3 robots with exchange on the bands map, recording saved")
     demo.set_defaults(run=_run_demo, robots=3, swarm_id=None, out="runs/demo",
-                      rerun="runs/demo/demo.rrd", resume=False)
+                      rerun="runs/demo/demo.rrd", resume=False, keys=None)
 
     cfg = sub.add_parser("config", help="show the effective configuration")
     csub = cfg.add_subparsers(dest="config_command", required=True, metavar="CONFIG_COMMAND")
@@ -184,16 +216,23 @@ def _run_agent(args: argparse.Namespace) -> int:
 
 def _mesh(args: argparse.Namespace, agent_id: str):
     from swarm.exchange.config import MeshConfig
+    from swarm.exchange.credentials import CredentialError, Identity, Roster
     from swarm.exchange.mesh import Mesh
 
+    if not (args.key and args.roster):
+        raise CliError("exchange mode needs --key and --roster: `swarm keys` makes them "
+                       "(`swarm launch` makes its own)")
     try:
         config = MeshConfig(swarm_id=args.swarm_id, agent_id=agent_id,
                             mode=args.zenoh_mode or _file_mode(args.zenoh_config),
                             listen=args.listen, connect=args.connect,
                             config_file=args.zenoh_config)
+        identity, roster = Identity.load(args.key), Roster.load(args.roster)
+        return Mesh(config, identity, roster)
+    except CredentialError as exc:
+        raise CliError(str(exc)) from None
     except ValueError as exc:
         raise CliError(f"mesh: {exc}") from None
-    return Mesh(config)
 
 
 def _file_mode(path: str | None) -> str:
@@ -210,10 +249,16 @@ def _file_mode(path: str | None) -> str:
 
 
 def _run_launch(args: argparse.Namespace) -> int:
-    from swarm.launch import launch, summary_table
+    from swarm.launch import check_keys, launch, summary_table
 
     sections = _sections(args)
     cfg, run = sections["agent"], sections["launch"]
+    keys = Path(args.keys) if args.keys else None
+    if keys is not None:
+        try:
+            check_keys(keys, run.robots)
+        except FileNotFoundError as exc:
+            raise CliError(f"--keys: {exc}") from None
     agent_args = {"map": cfg.map, "mode": cfg.mode, "seed": cfg.seed,
                   "time_limit": cfg.time_limit, "pace": cfg.pace or None,
                   "config": args.config, "resume": args.resume,
@@ -222,7 +267,7 @@ def _run_launch(args: argparse.Namespace) -> int:
         print(f"launching {run.robots} robots on {cfg.map} in {cfg.mode} mode, seed {cfg.seed}; "
               f"records in {run.out}", file=sys.stderr)
     code, records = launch(run.robots, agent_args, Path(run.out), run.swarm_id, run.rerun,
-                           echo=not args.quiet)
+                           echo=not args.quiet, keys=keys)
     print(summary_table(records))
     if run.rerun:
         print(f"recording saved: {run.rerun} (open it with `rerun {run.rerun}`)")
@@ -336,6 +381,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_map_commands(sub)
     _add_router_command(sub)
+    _add_keys_command(sub)
     _add_agent_commands(sub)
     _add_experiment_command(sub)
     return parser

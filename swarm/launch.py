@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from swarm.exchange.config import local_endpoints
+from swarm.exchange.credentials import ROSTER, provision
 
 STOP_GRACE = 10.0       # wall seconds an agent gets to checkpoint after SIGTERM
 LOG_PERIOD = 10.0       # wall seconds between progress lines when not on a terminal
@@ -54,22 +55,31 @@ def launch(
     echo: bool = True,
     timeout: float | None = None,
     cancel: threading.Event | None = None,
+    keys: Path | None = None,
 ) -> tuple[int, list[dict[str, Any]]]:
     """Run a swarm to the end (or until ``timeout`` wall seconds, or ``cancel`` is set: then its
-    agents are stopped and it counts as failed); returns (exit code, the agents' records)."""
+    agents are stopped and it counts as failed); returns (exit code, the agents' records).
+
+    Each robot signs with its key from ``keys`` (a folder of ``roster.json`` and ``robotI.key``,
+    see :mod:`swarm.exchange.credentials`); without, new credentials are made in ``out/keys``."""
     out.mkdir(parents=True, exist_ok=True)
+    if keys is None:
+        keys = provision(out / "keys", [f"robot{i}" for i in range(robots)]).parent
+    check_keys(keys, robots)
     endpoints = local_endpoints(robots)
     agents: list[AgentProcess] = []
     for robot in range(robots):
         args = {**agent_args, "swarm_id": swarm_id, "out": str(out), "expect_peers": robots - 1,
                 "listen": endpoints[robot].listen, "connect": ",".join(endpoints[robot].connect),
+                "key": str(keys / f"robot{robot}.key"), "roster": str(keys / ROSTER),
                 "rerun": str(out / f"robot{robot}.rrd") if rerun else None}
         log = open(out / f"robot{robot}.log", "w")  # noqa: SIM115 - closed when the agent ends
         proc = subprocess.Popen(agent_command(robot, args), stdout=subprocess.PIPE, stderr=log,
                                 text=True, start_new_session=True)
         agents.append(AgentProcess(robot, proc))
     (out / "launch.json").write_text(json.dumps(
-        {"swarm_id": swarm_id, "pids": {f"robot{a.robot}": a.proc.pid for a in agents}}))
+        {"swarm_id": swarm_id, "pids": {f"robot{a.robot}": a.proc.pid for a in agents},
+         "listen": {f"robot{i}": e.listen for i, e in enumerate(endpoints)}}))
     readers = [threading.Thread(target=_read_progress, args=(a,), daemon=True) for a in agents]
     for reader in readers:
         reader.start()
@@ -96,6 +106,13 @@ def launch(
         merge_recordings([out / f"robot{a.robot}.rrd" for a in agents], Path(rerun))
     failed = interrupted or any(r["status"] in ("crashed", "missing") for r in records)
     return (1 if failed else 0), records
+
+
+def check_keys(keys: Path, robots: int) -> None:
+    """Raise FileNotFoundError unless ``keys`` has the roster and robot0..robot(N-1)'s keys."""
+    for name in [ROSTER, *(f"robot{i}.key" for i in range(robots))]:
+        if not (keys / name).is_file():
+            raise FileNotFoundError(f"no {name} in {keys}")
 
 
 def stop(agents: list[AgentProcess]) -> None:

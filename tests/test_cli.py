@@ -20,6 +20,10 @@ from swarm.cli import main
     (["experiment", "--modes", "solo,psychic"], "unknown mode 'psychic'"),
     (["experiment", "--trials", "0"], "--trials and --reference-trials must be >= 1"),
     (["config", "show", "--config", "/nonexistent.toml"], "does not exist"),
+    (["agent", "--mode", "exchange"], "exchange mode needs --key and --roster"),
+    (["agent", "--key", "/nonexistent.key", "--roster", "/nonexistent.json"],
+     "cannot read key file /nonexistent.key"),
+    (["launch", "--keys", "/nonexistent-keys"], "--keys: no roster.json in /nonexistent-keys"),
 ])
 def test_bad_input_is_one_line(capsys, argv, says):
     with pytest.raises(SystemExit) as exit_info:
@@ -39,3 +43,22 @@ def test_config_show_prints_the_effective_config_as_toml(capsys, tmp_path):
     assert shown["agent"]["map"] == "islands" and shown["agent"]["seed"] == 7
     assert shown["forest"] == {"n_trees": 12}
     assert shown["launch"]["robots"] == 3
+
+
+def test_keys_makes_a_roster_for_every_host_and_a_private_key_per_robot(capsys, tmp_path):
+    from swarm.exchange.credentials import Identity, Roster
+
+    assert main(["keys", "--ids", "robot0,robot1,spare", "--out", str(tmp_path / "k")]) == 0
+    assert "roster.json" in capsys.readouterr().out
+    roster = Roster.load(tmp_path / "k" / "roster.json")
+    for agent in ("robot0", "robot1", "spare"):
+        path = tmp_path / "k" / f"{agent}.key"
+        key = Identity.load(path)
+        assert path.stat().st_mode & 0o777 == 0o600 and key.agent_id == agent
+        assert roster.verify(agent, key.sign(b"m"), b"m")
+        assert not roster.verify(agent, key.sign(b"m"), b"other")
+    (tmp_path / "k" / "spare.key").write_text('{"id": "spare", "private_key": "00"}')
+    with pytest.raises(SystemExit) as exit_info:
+        raise SystemExit(main(["agent", "--key", str(tmp_path / "k" / "spare.key"),
+                               "--roster", str(tmp_path / "k" / "roster.json")]))
+    assert exit_info.value.code == 2 and "not an Ed25519 key" in capsys.readouterr().err

@@ -21,6 +21,10 @@
 #   START      "agents" (default: router and agents), "router" (router only), "none"
 #   SWARM      the swarm command (default: the repository's .venv/bin/swarm, else `swarm`)
 #   AGENT_ARGS extra arguments for every `swarm agent`
+#   EXTRA_IDS  comma-separated agent ids to give credentials beside robot0.. (e.g. test nodes)
+#
+# The swarm's credentials (`swarm keys`: roster.json and one robotK.key per agent) are made into
+# $STATE/etc/keys at `up`; agent host k gets robotK.key and the roster (here: their paths).
 set -euo pipefail
 
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -86,6 +90,10 @@ make_secrets() {
     echo "stranger:$(openssl rand -hex 16)" >> credentials.txt
     chmod 600 ./*.key credentials.txt
   )
+  # the swarm's own credentials: who may speak for which robot (signed messages, wire v4)
+  local ids="" i
+  for ((i = 0; i < $2; i++)); do ids+="robot$i,"; done
+  "$(swarm_cmd)" keys --ids "${ids}${EXTRA_IDS:-}" --out "$d/keys" > /dev/null
 }
 
 # deploy/zenoh/*.json5 with this testbed's paths, addresses, swarm id and password
@@ -129,7 +137,7 @@ cmd_up() {
   st prefix "$p"; st swarm_id "$swarm_id"; st agents "$agents"
   trap 'echo "testbed: set-up failed; tearing down" >&2; cmd_down >&2' ERR
   make_network "$p" $((agents + 1))
-  make_secrets
+  make_secrets "$p" "$agents"
   make_configs "$swarm_id"
   local what="${START:-agents}"
   if [[ "$what" != none ]]; then
@@ -141,6 +149,7 @@ cmd_up() {
       # shellcheck disable=SC2086
       start "robot$i" $((i + 1)) "$swarm" agent --robot "$i" --swarm-id "$swarm_id" \
         --zenoh-mode client --zenoh-config "$STATE/etc/client.json5" \
+        --key "$STATE/etc/keys/robot$i.key" --roster "$STATE/etc/keys/roster.json" \
         --expect-peers $((agents - 1)) --out "$STATE/out" --mode "${MODE:-exchange}" \
         --map "${MAP:-bands}" --seed "${SEED:-1}" --time-limit "${TIME_LIMIT:-60}" \
         ${AGENT_ARGS:-} > /dev/null

@@ -1,8 +1,10 @@
 """The wire format: versioned msgpack messages carrying tree bundles, poses, clock ticks, goodbyes.
 
-Every message is a msgpack map ``{"v": 3, "k": kind, "from": agent_id, "seq": int, "t": sim_time,
-...}``. A tree bundle is columnar: each node array of all its trees travels as one little-endian
-msgpack binary (the trees' nodes one after another), beside per-tree columns (node count, fitness,
+Every message is a msgpack map ``{"v": 4, "k": kind, "from": agent_id, "seq": int, "t": sim_time,
+..., "sig": signature}``, its last entry the sender's Ed25519 signature of all the bytes before the
+signature's own 64 (:func:`signed_part`; the keys are :mod:`swarm.exchange.credentials`'s).
+A tree bundle is columnar: each node array of all its trees travels as one little-endian msgpack
+binary (the trees' nodes one after another), beside per-tree columns (node count, fitness,
 origin, age, sample count, and indices into tables of feature-name lists and class-label lists);
 the trees' training samples travel the same way, all rows in one binary and all labels in another.
 ``docs/wire.md`` is the full specification.
@@ -17,7 +19,11 @@ raises :class:`DecodeError` with a machine-readable ``reason``; nothing else esc
 >>> leaf = {"features": ["r"], "classes": [0, 1], "feature": np.array([-1], np.int32),
 ...         "threshold": np.zeros(1), "left": np.array([-1], np.int32),
 ...         "right": np.array([-1], np.int32), "counts": np.array([[3.0, 1.0]])}
->>> data = encode_trees("r1", 7, 12.5, [{"tree": leaf, "fitness": 0.8, "origin": "r1", "age": 2}])
+>>> offer = {"tree": leaf, "fitness": 0.8, "origin": "r1", "age": 2}
+>>> data = encode_trees("r1", 7, 12.5, [offer], sign=lambda body: b"s" * 64)
+>>> body, signature = signed_part(data)
+>>> signature == b"s" * 64 and data == body + signature
+True
 >>> msg = decode(data)
 >>> msg.kind, msg.sender, msg.seq, msg.sim_time, msg.offers[0]["fitness"]
 ('trees', 'r1', 7, 12.5, 0.8)
@@ -32,14 +38,19 @@ from __future__ import annotations
 import itertools
 import math
 import operator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import msgpack
 import numpy as np
 
-WIRE_VERSION = 3
+WIRE_VERSION = 4
 KINDS = ("trees", "pose", "clock", "bye")
+#: the signature entry that ends a signed message: key "sig" (fixstr 3), bin 8 of 64 bytes
+SIG_ENTRY = b"\xa3sig\xc4\x40"
+SIG_BYTES = 64
+Signer = Callable[[bytes], bytes]  # the bytes before the signature -> the 64-byte signature
 
 # Limits. Every one is part of the wire specification (docs/wire.md).
 MAX_MESSAGE_BYTES = 1 << 20  # 1 MiB
@@ -110,11 +121,32 @@ def _header(kind: str, sender: str, seq: int, sim_time: float) -> dict[str, Any]
     return {"v": WIRE_VERSION, "k": kind, "from": sender, "seq": int(seq), "t": float(sim_time)}
 
 
-def _pack(message: dict[str, Any]) -> bytes:
+def _pack(message: dict[str, Any], sign: Signer | None) -> bytes:
+    """The message's bytes; with ``sign``, a last entry ``sig`` holds the signature of the bytes
+    before it (without, the message carries no credential: a mesh drops it)."""
+    if sign is not None:
+        message["sig"] = bytes(SIG_BYTES)  # a placeholder of the signature's length
     data = msgpack.packb(message, use_bin_type=True)
     if len(data) > MAX_MESSAGE_BYTES:
         raise ValueError(f"message of {len(data)} bytes is over the {MAX_MESSAGE_BYTES} byte cap")
-    return data
+    if sign is None:
+        return data
+    body = data[:-SIG_BYTES]
+    signature = sign(body)
+    if len(signature) != SIG_BYTES:
+        raise ValueError(f"a signature has {SIG_BYTES} bytes, got {len(signature)}")
+    return body + signature
+
+
+def signed_part(data: bytes) -> tuple[bytes, bytes] | None:
+    """``(the signed bytes, the signature)`` of a message that ends in a ``sig`` entry, else None.
+
+    Only the tail is looked at (nothing is parsed), so a receiver can check the sender before
+    decoding anything: a signature that verifies is the sender's, whatever the bytes hold."""
+    tail = len(SIG_ENTRY) + SIG_BYTES
+    if len(data) <= tail or data[-tail:-SIG_BYTES] != SIG_ENTRY:
+        return None
+    return data[:-SIG_BYTES], data[-SIG_BYTES:]
 
 
 def _plain_label(label: Any) -> int | str | float:
@@ -194,10 +226,12 @@ def bundle_fields(
     return fields, ints, floats, x, y
 
 
-def encode_trees(sender: str, seq: int, sim_time: float, offers: list[dict[str, Any]]) -> bytes:
+def encode_trees(
+    sender: str, seq: int, sim_time: float, offers: list[dict[str, Any]], sign: Signer | None = None
+) -> bytes:
     """A tree bundle of 1..MAX_TREES offers {"tree": Tree.to_dict(), "fitness", "origin", "age",
     "samples"}; "samples" (optional) is None or {"x": (n, features) floats, "y": (n,) indices
-    into the tree's classes}."""
+    into the tree's classes}. ``sign``: see :func:`_pack`."""
     if not 1 <= len(offers) <= MAX_TREES:
         raise ValueError(f"a bundle holds 1..{MAX_TREES} trees, got {len(offers)}")
     fields, ints, floats, x, y = bundle_fields(offers)
@@ -209,21 +243,24 @@ def encode_trees(sender: str, seq: int, sim_time: float, offers: list[dict[str, 
         raise ValueError(f"cannot encode trees: {exc}") from None
     message = _header("trees", sender, seq, sim_time)
     message.update(fields)
-    return _pack(message)
+    return _pack(message, sign)
 
 
-def encode_pose(sender: str, seq: int, sim_time: float, x: float, y: float, yaw: float) -> bytes:
+def encode_pose(
+    sender: str, seq: int, sim_time: float, x: float, y: float, yaw: float,
+    sign: Signer | None = None,
+) -> bytes:  # fmt: skip
     message = _header("pose", sender, seq, sim_time)
     message.update(x=float(x), y=float(y), yaw=float(yaw))
-    return _pack(message)
+    return _pack(message, sign)
 
 
-def encode_clock(sender: str, seq: int, sim_time: float) -> bytes:
-    return _pack(_header("clock", sender, seq, sim_time))
+def encode_clock(sender: str, seq: int, sim_time: float, sign: Signer | None = None) -> bytes:
+    return _pack(_header("clock", sender, seq, sim_time), sign)
 
 
-def encode_bye(sender: str, seq: int, sim_time: float) -> bytes:
-    return _pack(_header("bye", sender, seq, sim_time))
+def encode_bye(sender: str, seq: int, sim_time: float, sign: Signer | None = None) -> bytes:
+    return _pack(_header("bye", sender, seq, sim_time), sign)
 
 
 # ----------------------------------------------------------------------------------------- decode

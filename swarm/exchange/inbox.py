@@ -1,7 +1,8 @@
 """The bounded hand-off from zenoh's threads to the agent loop, with per-sender rate limits.
 
-Callbacks only do :meth:`Inbox.offer` (a size check, a token-bucket check and an append); the
-agent's loop drains and decodes. When the queue is full the oldest message goes.
+Callbacks only do :meth:`Inbox.offer` (a size check, the sender's signature, a token-bucket check
+and an append); the agent's loop drains and decodes. When the queue is full the oldest message
+goes.
 
 >>> box = Inbox(size=2, rate=100.0, burst=2, max_bytes=10)
 >>> [box.offer("clock", "r1", b"x") for _ in range(3)]
@@ -54,10 +55,12 @@ class Inbox:
         max_queued_bytes: int = 64 << 20,
         max_senders: int = 1024,
         clock: Callable[[], float] = time.monotonic,
+        authentic: Callable[[str, bytes], bool] | None = None,
     ) -> None:
         self.size, self.rate, self.burst, self.max_bytes = size, rate, burst, max_bytes
         self.max_senders = max_senders
         self.max_queued_bytes = max(max_queued_bytes, max_bytes)
+        self.authentic = authentic
         self._queued_bytes = 0
         self._clock = clock
         self._queue: deque[tuple[str, str, bytes]] = deque()
@@ -71,7 +74,9 @@ class Inbox:
     ):
         """Queue one message; ``payload`` may be a function that makes the bytes (after checks).
 
-        Returns whether it was queued. Never blocks beyond a short lock.
+        A message that ``authentic(sender, bytes)`` refuses is dropped before it costs its sender
+        any rate: a forger cannot use up a member's share. Returns whether it was queued. Never
+        blocks beyond a short lock.
         """
         if size < 0:
             size = len(payload)  # type: ignore[arg-type]
@@ -80,6 +85,11 @@ class Inbox:
             if size > self.max_bytes:
                 self._counts["dropped_too_large"] += 1
                 return False
+        data = bytes(payload() if callable(payload) else payload)
+        if self.authentic is not None and not self.authentic(sender, data):
+            self.count("dropped_auth")
+            return False
+        with self._lock:
             bucket = self._buckets.get(sender)
             now = self._clock()
             if bucket is None:
@@ -89,9 +99,6 @@ class Inbox:
             if not bucket.take(now):
                 self._counts["dropped_rate"] += 1
                 return False
-        data = payload() if callable(payload) else payload
-        with self._lock:
-            data = bytes(data)
             while self._queue and (
                 len(self._queue) >= self.size
                 or self._queued_bytes + len(data) > self.max_queued_bytes

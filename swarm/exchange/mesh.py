@@ -5,19 +5,26 @@ Per agent ``A`` of swarm ``S`` (see :mod:`swarm.exchange.keys`):
 - puts tree bundles on ``swarm/S/trees/A``, poses on ``swarm/S/pose/A``, clock ticks on
   ``swarm/S/clock/A`` and a goodbye on ``swarm/S/bye/A``; subscribes to ``swarm/S/<channel>/*``;
 - holds the liveliness token ``swarm/S/alive/A`` and watches ``swarm/S/alive/*`` (with history)
-  for membership: a peer joins when its token appears, leaves when it goes (killed processes
-  included) or when it says goodbye;
+  for membership: a peer joins once its token is there *and* a message signed by it has been
+  verified (a token carries no signature: anyone can declare one under any id), and leaves when
+  its token goes (killed processes included) or when it says a signed goodbye; when a token
+  appears the mesh repeats its own clock, so that the newcomer hears a signed message at once;
 - answers queries on ``swarm/S/best/A`` with its last bundle, and queries ``swarm/S/best/*`` at
   start and ``swarm/S/best/P`` whenever a peer P joins, so that a late joiner catches up at once.
 
-zenoh's callbacks only check size and rate and queue raw bytes (:class:`Inbox`); decoding and all
-state changes happen in the caller's thread, whenever a public method is called. Tree bundles wait
+Every message is signed by its sender (:mod:`swarm.exchange.credentials`) over the swarm's context
+``swarm/S/`` and its bytes. zenoh's callbacks check size, the signature against the roster's key
+for the id the key names, and rate, and queue raw bytes (:class:`Inbox`); decoding, the replay
+check (:class:`Freshness`) and all state changes happen in the caller's thread, whenever a public
+method is called. Tree bundles wait
 undecoded (at most ``tree_queue`` of them, drop-oldest) until :meth:`Mesh.take_trees`, so that
 polling ``peers()`` or ``peer_clocks()`` never pays for decoding trees. ``Mesh``
 satisfies ``swarm.agent.gossip.Gossip``.
 
 >>> from swarm.exchange.config import MeshConfig
->>> with Mesh(MeshConfig(swarm_id="doc", agent_id="solo")) as mesh:
+>>> from swarm.exchange.credentials import generate
+>>> roster, keys = generate(["solo"])
+>>> with Mesh(MeshConfig(swarm_id="doc", agent_id="solo"), keys["solo"], roster) as mesh:
 ...     mesh.publish_clock(1.0)
 ...     sorted(mesh.peers()), mesh.take_trees(), mesh.peer_clocks()
 ([], [], {})
@@ -28,6 +35,7 @@ from __future__ import annotations
 import itertools
 import logging
 import threading
+import time
 from collections import deque
 from typing import Any
 
@@ -36,6 +44,8 @@ import zenoh
 from swarm.exchange import codec
 from swarm.exchange.codec import DecodeError
 from swarm.exchange.config import LocalEndpoints, MeshConfig, local_endpoints
+from swarm.exchange.credentials import Identity, Roster
+from swarm.exchange.freshness import Freshness
 from swarm.exchange.inbox import Inbox
 from swarm.exchange.keys import ALIVE, BEST, CHANNELS, TREES, Keys
 
@@ -46,34 +56,45 @@ log = logging.getLogger("swarm.exchange")
 #: channel a message arrived on -> the message kind it must carry
 _KIND_OF = {**{channel: channel for channel in CHANNELS}, BEST: "trees"}
 MAX_EVENTS = 4096
-SEEN_BUNDLES = 64  # bundle seqs remembered per sender, to drop a bundle seen twice
 
 
 class Mesh:
     """One agent's zenoh session, as the small interface the agent loop needs."""
 
-    def __init__(self, config: MeshConfig) -> None:
+    def __init__(self, config: MeshConfig, identity: Identity, roster: Roster) -> None:
+        """``identity`` signs what this agent sends; ``roster`` names every member's key."""
+        if identity.agent_id != config.agent_id:
+            raise ValueError(f"the key is {identity.agent_id!r}'s, not {config.agent_id!r}'s")
+        if roster.members.get(identity.agent_id) != identity.public_key:
+            raise ValueError(f"the roster does not name this key for {identity.agent_id!r}")
         self.config = config
         self.agent_id = config.agent_id
         self.swarm_id = config.swarm_id
         self.keys = Keys(config.swarm_id, config.agent_id)
+        self._identity, self._roster = identity, roster
+        self._context = f"{self.keys.prefix}/".encode()  # signed with every message
         self._inbox = Inbox(
             config.queue_size,
             config.rate_limit,
             config.rate_burst,
             max_bytes=codec.MAX_MESSAGE_BYTES,
             max_queued_bytes=config.queue_bytes,
+            authentic=self._authentic,
         )
-        self._seq = itertools.count()
+        # increasing across restarts too, so that a receiver never mistakes them for replays
+        self._seq = itertools.count(time.time_ns() // 1000)
+        self._fresh = Freshness()
         self._sim_time = 0.0
         self._best: bytes | None = None
         self._lock = threading.Lock()  # guards membership, touched by zenoh's threads
-        self._alive: set[str] = set()
+        self._tokens: set[str] = set()  # liveliness tokens present (anyone can declare one)
+        self._vouched: set[str] = set()  # signed a verified message since it last left
+        self._members: set[str] = set()  # both: the peers
+        self._announce = False
         self._events: deque[tuple[str, str]] = deque(maxlen=MAX_EVENTS)
         self._to_query: list[str] = []
         self._clocks: dict[str, float] = {}
         self._poses: dict[str, tuple[float, float, float, float]] = {}
-        self._tree_seqs: dict[str, deque[int]] = {}  # recent bundle seqs seen per sender
         self._bundles: deque[tuple[str, str, bytes]] = deque()  # raw, decoded in take_trees
         self._offers: list[dict[str, Any]] = []
         self._warned: set[tuple[str, str]] = set()
@@ -141,28 +162,53 @@ class Mesh:
         finally:
             query.drop()
 
+    def _authentic(self, sender: str, data: bytes) -> bool:
+        """Whether ``data`` ends in ``sender``'s signature of the swarm's context and its bytes."""
+        part = codec.signed_part(data)
+        if part is not None and self._roster.verify(sender, part[1], self._context + part[0]):
+            return True
+        self._log(sender, "auth", "no valid signature of a member with this id")
+        return False
+
     def _on_alive(self, sample: zenoh.Sample) -> None:
         agent = Keys.agent_of(str(sample.key_expr))
         if agent == self.agent_id:
             return
         if sample.kind == zenoh.SampleKind.PUT:
             with self._lock:
-                if agent not in self._alive:
-                    self._alive.add(agent)
-                    self._events.append(("joined", agent))
-                    self._to_query.append(agent)
+                self._tokens.add(agent)
+                if agent in self._vouched:
+                    self._join(agent)
+                else:
+                    self._announce = True  # our signed clock, so that it can count us
         else:
+            with self._lock:
+                self._tokens.discard(agent)
             self._leave(agent)
+
+    def _join(self, agent: str) -> None:
+        """``agent`` (token there, a verified message heard) is a member now. Holds the lock."""
+        if agent not in self._members:
+            self._members.add(agent)
+            self._events.append(("joined", agent))
+            self._to_query.append(agent)
+
+    def _vouch(self, agent: str) -> None:
+        """A verified, new message came from ``agent``: with its token there, it is a member."""
+        with self._lock:
+            self._vouched.add(agent)
+            if agent in self._tokens:
+                self._join(agent)
 
     def _leave(self, agent: str) -> None:
         with self._lock:
-            if agent not in self._alive:
+            self._vouched.discard(agent)  # back only with a new signed message
+            if agent not in self._members:
                 return
-            self._alive.discard(agent)
+            self._members.discard(agent)
             self._events.append(("left", agent))
             self._clocks.pop(agent, None)
             self._poses.pop(agent, None)
-            self._tree_seqs.pop(agent, None)  # a restarted agent counts its seq from 0 again
         self._inbox.forget(agent)
 
     # ---------------------------------------------------------------------------- caller's thread
@@ -177,6 +223,9 @@ class Mesh:
             return
         with self._lock:
             joined, self._to_query = self._to_query, []
+            announce, self._announce = self._announce, False
+        if announce:
+            self.publish_clock(self._sim_time)
         for agent in joined:
             self._query(self.keys.of(BEST, agent))
         for channel, sender, data in self._inbox.drain():
@@ -189,19 +238,34 @@ class Mesh:
                 self._receive(channel, sender, data)
 
     def _receive(self, channel: str, sender: str, data: bytes) -> None:
-        """Decode, check against the key it came on, and apply one message."""
+        """Decode, check against the key it came on and against replays, and apply one message
+        (its signature was checked when it arrived)."""
         try:
             message = codec.decode(data)
         except DecodeError as exc:
             self._drop(sender, exc.reason, exc.text)
             return
+        if sender == self.agent_id:  # zenoh never hands us our own: someone resent it
+            self._drop(sender, "replay", f"a {message.kind} of our own came back")
+            return
         if message.sender != sender or message.kind != _KIND_OF.get(channel):
             self._drop(sender, "mismatch", f"{message.kind} from {message.sender} on {channel}")
+            return
+        foreign = {o["origin"] for o in message.offers} - {sender}
+        if foreign:  # only its grower's signature vouches for a tree (a relay forwards that)
+            self._drop(sender, "auth", f"a bundle of {sender} claims trees of {sorted(foreign)}")
+            return
+        if not self._fresh.accept(sender, message.kind, message.seq):
+            self._drop(sender, "replay", f"{message.kind} seq {message.seq} is not new")
             return
         self._apply(message)
 
     def _drop(self, sender: str, reason: str, text: str) -> None:
         self._inbox.count(f"dropped_{reason}")
+        self._log(sender, reason, text)
+
+    def _log(self, sender: str, reason: str, text: str) -> None:
+        """A warning for the first drop of each reason from each sender, debug after."""
         level = logging.DEBUG if (sender, reason) in self._warned else logging.WARNING
         self._warned.add((sender, reason))
         log.log(
@@ -210,17 +274,11 @@ class Mesh:
 
     def _apply(self, message: codec.Message) -> None:
         sender = message.sender
+        if message.kind == "bye":
+            self._leave(sender)
+            self._inbox.count("decoded")
+            return
         if message.kind == "trees":
-            with self._lock:
-                # the very same bundle seen twice (put, and returned by our query): an older
-                # bundle arriving after a newer one (a query reply overtaking a put) is news
-                seen = self._tree_seqs.setdefault(sender, deque(maxlen=SEEN_BUNDLES))
-                duplicate = message.seq in seen
-                if not duplicate:
-                    seen.append(message.seq)
-            if duplicate:
-                self._inbox.count("dropped_duplicate")
-                return
             for offer in message.offers:
                 offer["sim_time"] = message.sim_time
                 self._offers.append(offer)
@@ -228,12 +286,14 @@ class Mesh:
             self._clocks[sender] = message.sim_time
         elif message.kind == "pose":
             self._poses[sender] = (message.sim_time, *message.pose)  # type: ignore[misc]
-        elif message.kind == "bye":
-            self._leave(sender)
+        self._vouch(sender)
         self._inbox.count("decoded")
 
     def _next_seq(self) -> int:
         return next(self._seq)
+
+    def _sign(self, body: bytes) -> bytes:
+        return self._identity.sign(self._context + body)
 
     def _put(self, channel: str, data: bytes) -> None:
         if not self._closed:
@@ -255,7 +315,7 @@ class Mesh:
         """Send ``offers`` as one bundle to every peer and keep it for late joiners' queries."""
         if not offers:
             return
-        data = codec.encode_trees(self.agent_id, self._next_seq(), sim_time, offers)
+        data = codec.encode_trees(self.agent_id, self._next_seq(), sim_time, offers, self._sign)
         self._best = data
         self._sim_time = sim_time
         self._put("trees", data)
@@ -272,30 +332,31 @@ class Mesh:
 
     def publish_clock(self, sim_time: float) -> None:
         self._sim_time = sim_time
-        self._put("clock", codec.encode_clock(self.agent_id, self._next_seq(), sim_time))
+        data = codec.encode_clock(self.agent_id, self._next_seq(), sim_time, self._sign)
+        self._put("clock", data)
 
     def peer_clocks(self) -> dict[str, float]:
         """Last sim time heard from each live peer."""
         self._pump()
         with self._lock:
-            return {p: t for p, t in self._clocks.items() if p in self._alive}
+            return {p: t for p, t in self._clocks.items() if p in self._members}
 
     def publish_pose(self, sim_time: float, x: float, y: float, yaw: float) -> None:
         self._sim_time = sim_time
-        data = codec.encode_pose(self.agent_id, self._next_seq(), sim_time, x, y, yaw)
+        data = codec.encode_pose(self.agent_id, self._next_seq(), sim_time, x, y, yaw, self._sign)
         self._put("pose", data)
 
     def peer_poses(self) -> dict[str, tuple[float, float, float, float]]:
         """Last ``(sim_time, x, y, yaw)`` of each live peer."""
         self._pump()
         with self._lock:
-            return {p: pose for p, pose in self._poses.items() if p in self._alive}
+            return {p: pose for p, pose in self._poses.items() if p in self._members}
 
     def peers(self) -> set[str]:
         """Ids of the peers alive now (not this agent)."""
         self._pump()
         with self._lock:
-            return set(self._alive)
+            return set(self._members)
 
     def take_events(self) -> list[tuple[str, str]]:
         """Membership events since the last call, oldest first: ``("joined"|"left", agent_id)``."""
@@ -306,7 +367,8 @@ class Mesh:
         return events
 
     def counters(self) -> dict[str, int]:
-        """Inbound counters: received, decoded, dropped_<reason>, query_errors."""
+        """Inbound counters: received, decoded, dropped_<reason> (auth: no member's valid
+        signature; replay: not new), query_errors."""
         self._pump()
         counts = {"received": 0, "decoded": 0}
         counts.update(self._inbox.counters())
@@ -317,7 +379,7 @@ class Mesh:
         if self._closed:
             return
         try:
-            data = codec.encode_bye(self.agent_id, self._next_seq(), self._sim_time)
+            data = codec.encode_bye(self.agent_id, self._next_seq(), self._sim_time, self._sign)
             self._session.put(self.keys.bye, data, congestion_control=zenoh.CongestionControl.BLOCK)
         finally:
             self._closed = True

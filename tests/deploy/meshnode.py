@@ -1,6 +1,7 @@
 """One Mesh as a zenoh client, for the partition tests: ``python meshnode.py CONFIG SWARM ID
-[--publish-when FILE]``. Prints JSON lines with unix times: ``ready``, ``joined``/``left`` (id),
-``published``, ``tree`` (sender, origin). Runs until SIGTERM."""
+[--publish-when FILE]``; its key and the roster are the testbed's, in ``keys/`` beside CONFIG.
+Prints JSON lines with unix times: ``ready``, ``joined``/``left`` (id), ``published``, ``tree``
+(sender, origin). Runs until SIGTERM."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm.exchange.config import MeshConfig
+from swarm.exchange.credentials import ROSTER, Identity, Roster
 from swarm.exchange.mesh import Mesh
 from swarm.exchange.testing import random_offers
 
@@ -34,7 +36,9 @@ def main(argv: list[str]) -> int:
     config = MeshConfig(swarm_id=swarm_id, agent_id=agent_id, mode="client",
                         config_file=config_file)
     offers = random_offers(np.random.default_rng(1), n_trees=2, n_nodes=7, origin=agent_id)
-    with Mesh(config) as mesh:
+    keys = Path(config_file).parent / "keys"
+    identity, roster = Identity.load(keys / f"{agent_id}.key"), Roster.load(keys / ROSTER)
+    with Mesh(config, identity, roster) as mesh:
         say(ev="ready")
         sim = 0.0
         while not stop:

@@ -125,7 +125,7 @@ def test_partition_the_cut_agent_carries_on_and_catches_up(testbed):
 def test_best_bundle_query_after_heal(testbed):
     """A bundle published while a peer is cut off reaches it after the heal by the catch-up query
     (it is never put again)."""
-    testbed.up(agents=2, start="router")
+    testbed.up(agents=2, start="router", extra_ids="a,b")
     cfg = testbed.client_config
     trigger = testbed.state / "publish-now"
     a = testbed.python(1, "meshnode.py", cfg, "lab", "a", "--publish-when", str(trigger))

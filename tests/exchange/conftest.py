@@ -16,8 +16,12 @@ from pathlib import Path
 
 import pytest
 
+from swarm.exchange.credentials import provision
+
 NODE = Path(__file__).with_name("node.py")
 ROOT = Path(__file__).resolve().parents[2]
+#: the members test agents may be (the flooder is none of them)
+MEMBERS = ("a", "b", "c", "g", "v")
 
 
 class Proc:
@@ -84,12 +88,14 @@ class Proc:
 
 
 @pytest.fixture
-def spawn():
-    """``spawn(role, id=..., **options)`` starts node.py; ``spawn.router(port)`` a router."""
+def spawn(tmp_path):
+    """``spawn(role, id=..., **options)`` starts node.py (an agent with its key of a roster of
+    MEMBERS); ``spawn.router(port)`` a router."""
     procs: list[Proc] = []
+    keys = provision(tmp_path / "keys", MEMBERS).parent
 
     def start(role: str, **options) -> Proc:
-        argv = [sys.executable, str(NODE), role]
+        argv = [sys.executable, str(NODE), role, "--keys", str(keys)]
         for key, value in options.items():
             if isinstance(value, list | tuple):
                 value = ",".join(value)

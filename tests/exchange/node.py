@@ -19,6 +19,7 @@ import zenoh
 
 from swarm.exchange.codec import MAX_MESSAGE_BYTES, encode_trees
 from swarm.exchange.config import MeshConfig
+from swarm.exchange.credentials import ROSTER, Identity, Roster
 from swarm.exchange.mesh import Mesh
 from swarm.exchange.testing import random_offers
 
@@ -46,7 +47,8 @@ def run_agent(args: argparse.Namespace) -> None:
     )
     rng = np.random.default_rng(abs(hash(args.id)) % 2**32)
     offers = random_offers(rng, n_trees=args.trees, n_nodes=31, origin=args.id, n_samples=16)
-    with Mesh(config) as mesh:
+    identity = Identity.load(f"{args.keys}/{args.id}.key")
+    with Mesh(config, identity, Roster.load(f"{args.keys}/{ROSTER}")) as mesh:
         say(ev="ready", pid=os.getpid())
         next_put = time.monotonic() + args.delay
         end = time.monotonic() + args.duration
@@ -70,7 +72,8 @@ def run_agent(args: argparse.Namespace) -> None:
 
 
 def run_flood(args: argparse.Namespace) -> None:
-    """Put garbage, oversized and lying messages on the swarm's keys as fast as allowed."""
+    """Put garbage, oversized and lying messages on the swarm's keys as fast as allowed: a
+    stranger without a key of the swarm."""
     conf = MeshConfig(swarm_id=args.swarm, agent_id=args.id, connect=args.connect).to_zenoh()
     rng = np.random.default_rng(7)
     valid = encode_trees(
@@ -117,6 +120,7 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=30.0)
     parser.add_argument("--rate", type=float, default=1000.0)
     parser.add_argument("--count", type=int, default=20000)
+    parser.add_argument("--keys", default="", help="the swarm's credentials folder (agents)")
     args = parser.parse_args()
     (run_agent if args.role == "agent" else run_flood)(args)
 

@@ -211,14 +211,36 @@ def test_unknown_fields_are_ignored_for_forward_compatibility():
     assert decode(pack(message)).kind == "trees"
 
 
-def test_versions_1_and_2_are_refused():
+def test_versions_1_to_3_are_refused():
     v1 = bytes.fromhex("86a17601a16ba5747265657391")  # a version-1 bundle's first bytes
-    for version in (1, 2):
+    for version in (1, 2, 3):
         header = {"v": version, "k": "trees", "from": "r0", "seq": 1, "t": 0.0}
         assert reason_of(pack(header)) == "version"
-    v2 = raw_bundle(v=2)  # a whole bundle, samples and all
-    assert reason_of(pack(v2)) == "version"
+    v3 = raw_bundle(v=3)  # a whole unsigned bundle, samples and all
+    assert reason_of(pack(v3)) == "version"
     assert reason_of(v1) in {"version", "malformed"}
+
+
+def test_a_signed_message_ends_in_its_signature_of_all_the_bytes_before():
+    signed = []
+
+    def sign(body: bytes) -> bytes:
+        signed.append(body)
+        return bytes(range(64))
+
+    offers = random_offers(RNG, n_trees=2, n_nodes=7, n_samples=3)
+    for data in (codec.encode_trees("r1", 1, 2.0, offers, sign), codec.encode_clock("r1", 2, 3.0,
+                 sign), codec.encode_pose("r1", 3, 1.0, 0, 0, 0, sign),
+                 codec.encode_bye("r1", 4, 5.0, sign)):  # fmt: skip
+        body, signature = codec.signed_part(data)
+        assert body == signed.pop(0) and signature == bytes(range(64)) and data == body + signature
+        assert msgpack.unpackb(data)["sig"] == signature  # its last entry, a 64-byte bin
+        assert decode(data).sender == "r1"
+    unsigned = codec.encode_clock("r1", 2, 3.0)
+    assert codec.signed_part(unsigned) is None and "sig" not in msgpack.unpackb(unsigned)
+    assert codec.signed_part(codec.encode_clock("r1", 2, 3.0, sign)[:-1]) is None
+    with pytest.raises(ValueError, match="64 bytes"):
+        codec.encode_clock("r1", 2, 3.0, lambda body: b"short")
 
 
 def test_encoder_refuses_what_the_decoder_would():
@@ -313,7 +335,8 @@ def put(**fields):
 CASES = {
     "version_1": (put(v=1), "version"),
     "version_2": (put(v=2), "version"),
-    "version_4": (put(v=4), "version"),
+    "version_3": (put(v=3), "version"),
+    "version_5": (put(v=5), "version"),
     "version_bool": (put(v=True), "version"),
     "no_version": (lambda m: m.pop("v"), "version"),
     "kind": (put(k="weather"), "kind"),

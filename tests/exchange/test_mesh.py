@@ -12,6 +12,7 @@ import pytest
 
 from swarm.agent.gossip import Gossip
 from swarm.exchange.config import MeshConfig, free_ports, local_endpoints
+from swarm.exchange.credentials import generate
 from swarm.exchange.mesh import Mesh
 from swarm.exchange.testing import random_offers
 
@@ -104,8 +105,7 @@ def test_two_swarms_on_one_network_never_mix(spawn):
 
 def test_hostile_flood_neither_crashes_nor_stalls_a_receiver(spawn):
     plan = local_endpoints(3)
-    victim = spawn("agent", id="v", listen=plan[0].listen, connect=plan[0].connect, every=0.1,
-                   rate=200)  # fmt: skip
+    victim = spawn("agent", id="v", listen=plan[0].listen, connect=plan[0].connect, every=0.1)
     good = spawn("agent", id="g", listen=plan[1].listen, connect=plan[1].connect, every=0.1)
     victim.wait_for(lambda p: "g" in origins_seen(p), 20, "the good peer's trees")
     hostile = spawn("flood", id="h", connect=[plan[0].listen], duration=3, count=30000, delay=0.3)
@@ -121,9 +121,14 @@ def test_hostile_flood_neither_crashes_nor_stalls_a_receiver(spawn):
     victim.signal(signal.SIGTERM)
     final = victim.wait_for(lambda p: p.events("counters"), 15, "victim counters")[0]
     assert final["peers"] == ["g"]  # the flood's lying goodbyes removed nobody real
-    dropped = {k: v for k, v in final.items() if k.startswith("dropped_")}
-    assert dropped.get("dropped_malformed", 0) > 0 and dropped.get("dropped_mismatch", 0) > 0
-    assert dropped.get("dropped_too_large", 0) > 0 and dropped.get("dropped_rate", 0) > 0, final
+    # nothing it sent is signed by a member: all of it is refused before decoding or rate
+    # (a few of the flood's first puts may go before its session has met the victim's)
+    refused = final.get("dropped_auth", 0) + final.get("dropped_too_large", 0)
+    assert refused >= 0.98 * flooded[0]["sent"], final
+    assert final.get("dropped_too_large", 0) > 0 and final.get("dropped_auth", 0) > 1000, final
+    # (a replay: the good peer's bundle both put and returned by the victim's query)
+    assert not {k for k in final if k.startswith("dropped_")} - {
+        "dropped_auth", "dropped_too_large", "dropped_replay"}, final
 
 
 def test_client_meshes_exchange_through_swarm_router(spawn):
@@ -148,7 +153,8 @@ def test_mesh_satisfies_the_gossip_protocol():
         mine = inspect.signature(getattr(Mesh, name))
         theirs = inspect.signature(getattr(Gossip, name))
         assert list(mine.parameters) == list(theirs.parameters), name
-    with Mesh(MeshConfig(swarm_id="conformance", agent_id="solo")) as mesh:
+    roster, keys = generate(["solo"])
+    with Mesh(MeshConfig(swarm_id="conformance", agent_id="solo"), keys["solo"], roster) as mesh:
         gossip: Gossip = mesh
         offers = random_offers(np.random.default_rng(0), n_trees=2, n_nodes=5)
         gossip.publish_trees(offers, 1.0)
@@ -164,10 +170,13 @@ def test_two_meshes_in_one_process_see_each_other_and_goodbye_removes_at_once():
     plan = local_endpoints(2)
     configs = [MeshConfig(swarm_id="inproc", agent_id=i, listen=[p.listen], connect=p.connect)
                for i, p in zip("ab", plan, strict=True)]  # fmt: skip
-    with Mesh(configs[0]) as a:
-        b = Mesh(configs[1])
+    roster, keys = generate("ab")
+    with Mesh(configs[0], keys["a"], roster) as a:
+        b = Mesh(configs[1], keys["b"], roster)
         deadline = time.monotonic() + 10
-        while "b" not in a.peers() and time.monotonic() < deadline:
+        # each counts the other once it has verified a signed message of it (its clock, repeated
+        # when it sees the other's token, in any call)
+        while [a.peers(), b.peers()] != [{"b"}, {"a"}] and time.monotonic() < deadline:
             time.sleep(0.01)
         b.publish_pose(2.0, 1.0, 2.0, 0.5)
         b.publish_clock(2.0)

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from swarm.exchange import codec
+from swarm.exchange.credentials import Identity, Roster
 from swarm.exchange.testing import random_offers, random_samples, random_tree
 
 DOC = (Path(__file__).resolve().parents[2] / "docs" / "wire.md").read_text()
@@ -21,12 +22,27 @@ def hex_blocks() -> list[bytes]:
     return [bytes.fromhex(block.replace("\n", " ")) for block in blocks]
 
 
+def outside_code() -> dict:
+    """The page's Python blocks (the msgpack-only decoder, then the signature check), run in
+    order in one namespace: their own asserts run too."""
+    namespace = {"EXAMPLE_HEX": hex_blocks()[0].hex()}
+    for code in re.findall(r"```python\n(.*?)```", DOC, re.S):
+        exec(compile(code, "docs/wire.md", "exec"), namespace)
+    return namespace
+
+
 def outside_decoder():
-    code = re.search(r"```python\n(.*?)```", DOC, re.S).group(1)
-    example = hex_blocks()[0]
-    namespace = {"EXAMPLE_HEX": example.hex()}
-    exec(compile(code, "docs/wire.md", "exec"), namespace)  # runs the page's own asserts
-    return namespace["decode_bundle"]
+    return outside_code()["decode_bundle"]
+
+
+#: the example key of the page (RFC 8032's first test key) and the swarm it signs for
+EXAMPLE_KEY = Identity.from_seed(
+    "r1", bytes.fromhex("9d61b19deffd5a60ba844af492ec2cc44449c5697b326919703bac031cae7f60")
+)
+
+
+def example_sign(body: bytes) -> bytes:
+    return EXAMPLE_KEY.sign(b"swarm/lab/" + body)
 
 
 def test_the_hex_examples_are_what_the_encoder_writes():
@@ -42,8 +58,23 @@ def test_the_hex_examples_are_what_the_encoder_writes():
     samples = {"x": np.array([[0.25], [0.75]]), "y": np.array([0, 1])}
     offer = {"tree": tree, "fitness": 0.75, "origin": "r1", "age": 2, "samples": samples}
     bundle, clock = hex_blocks()
-    assert bundle == codec.encode_trees("r1", 7, 12.5, [offer]) and len(bundle) == 337
-    assert clock == codec.encode_clock("r1", 8, 12.5)
+    assert bundle == codec.encode_trees("r1", 7, 12.5, [offer], example_sign)
+    assert len(bundle) == 407 and f"{len(bundle)} bytes" in DOC
+    assert clock == codec.encode_clock("r1", 8, 12.5, example_sign) and len(clock) == 106
+    public = re.search(r"whose public key is `([0-9a-f]{64})`", DOC).group(1)
+    assert bytes.fromhex(public) == EXAMPLE_KEY.public_key
+
+
+def test_the_outside_signature_check_agrees_with_the_reference_mesh():
+    signed_by = outside_code()["signed_by"]
+    roster = Roster({"r1": EXAMPLE_KEY.public_key})
+    for data in hex_blocks():
+        body, signature = codec.signed_part(data)
+        assert roster.verify("r1", signature, b"swarm/lab/" + body)
+        assert signed_by(data, "lab", EXAMPLE_KEY.public_key)
+    unsigned = codec.encode_clock("r1", 8, 12.5)
+    assert codec.signed_part(unsigned) is None
+    assert not signed_by(unsigned, "lab", EXAMPLE_KEY.public_key)
 
 
 def test_the_outside_decoder_agrees_with_the_reference_decoder():
@@ -79,6 +110,7 @@ def test_the_outside_decoder_refuses_what_breaks_a_rule():
     for change in (
         {"v": 1},
         {"v": 2},
+        {"v": 3},
         {"nodes": [4]},
         {"samples": [3]},
         {"samples": [-1]},
