@@ -19,9 +19,11 @@ All six steps of the paper's algorithm, per learned sample (or batch of samples)
    adopted from a robot that never met that ground, or a local one before a peer's arrived, is
    ignorant of it, not evidence against it; then the votes are normalised over classes).
 
-Exchange (:meth:`adopt`): a tree from elsewhere is scored by the same fitness rule on the recent
-samples; if it enters, it brings its own samples and takes each recent sample with chance
-``k / n_trees``, as it would have as a member, so that it also knows this learner's ground.
+Exchange (:meth:`adopt`): a tree from elsewhere is judged on the recent samples only, never on
+what it claims: it must tell their classes apart better than a constant guess (a class it does
+not know counting as wrong), and so must the samples it brings; it enters at the fitness rule's
+score on the classes it knows; it brings its own samples and takes each recent sample with
+chance ``k / n_trees``, as it would have as a member, so that it also knows this learner's ground.
 
 Features are named. ``learn_one(x: dict, y)`` takes names from the dict keys; a missing feature is
 NaN internally and goes right at every split on it; a new name is added to the forest and to each
@@ -967,53 +969,114 @@ class EvolutionaryForest:
         as a member: the moving average F <- a*F' + (1-a)*F from ``fitness_init`` over those
         samples, oldest first, of the classes the tree knows (as its vote counts only there), so
         that a few lucky samples do not rank a newcomer above trees proven on many; None if there
-        are none to judge it on."""
-        if self._buf_n == 0 or not tree.classes:
-            return None if self._buf_n == 0 else 0.0
+        are none to judge it on. Whether it gets in at all is judged with every sample counted
+        (:meth:`adopt`)."""
+        verdicts = self._verdicts(tree)
+        return None if verdicts is None else self._known_score(tree, *verdicts)
+
+    def _known_score(self, tree: Tree, correct: np.ndarray, y: np.ndarray) -> float | None:
+        known = np.isin(y, [self._cidx.get(c, -1) for c in tree.classes])
+        return self._moving_average(correct[known]) if known.any() else None
+
+    def _moving_average(self, correct: np.ndarray) -> float:
+        """F after F <- a*F' + (1-a)*F over ``correct`` (oldest first) from ``fitness_init``."""
+        a, m = self.fitness_rate, correct.size
+        weights = a * (1.0 - a) ** np.arange(m - 1, -1, -1)
+        return float(self.fitness_init * (1.0 - a) ** m + weights @ correct)
+
+    def _verdicts(self, tree: Tree) -> tuple[np.ndarray, np.ndarray] | None:
+        """Whether ``tree`` classifies each buffered sample right, and the samples' labels
+        (indices into ``classes_``), oldest first; None with an empty buffer."""
+        if self._buf_n == 0:
+            return None
+        oldest_first = (self._buf_pos + np.arange(self._buf_n)) % self._buf_n
+        y = self._buf_y[: self._buf_n][oldest_first]
+        if not tree.classes:
+            return np.zeros(y.size, dtype=bool), y
         cols = [self._fidx.get(f, -1) for f in tree.features]
         X = np.full((self._buf_n, len(cols)), np.nan)
         for j, c in enumerate(cols):
             if c >= 0:
                 X[:, j] = self._buf_X[: self._buf_n, c]
-        leaf = tree.apply(X)
-        counts = tree._counts[leaf]
+        counts = tree._counts[tree.apply(X[oldest_first])]
         pred = np.where(counts.sum(axis=1) > 0, counts.argmax(axis=1), -1)
         labels = [self._cidx.get(c, -1) for c in tree.classes]
-        mapped = np.array(labels + [-2], dtype=np.int64)[pred]
-        y = self._buf_y[: self._buf_n]
-        known = np.isin(y, [i for i, n in zip(labels, tree._counts[0]) if i >= 0 and n > 0])
-        if not known.any():
-            return None
-        oldest_first = (self._buf_pos + np.arange(self._buf_n)) % self._buf_n
-        correct = (mapped == y)[oldest_first][known[oldest_first]]
-        a, m = self.fitness_rate, correct.size
-        weights = a * (1.0 - a) ** np.arange(m - 1, -1, -1)
-        return float(self.fitness_init * (1.0 - a) ** m + weights @ correct)
+        return np.array(labels + [-2], dtype=np.int64)[pred] == y, y
+
+    @staticmethod
+    def _beats_guessing(correct: np.ndarray, y: np.ndarray) -> bool:
+        """Whether the mean over the buffer's classes of the share of each class classified
+        right is above 1 / (number of classes): what any constant guess scores, and so what a
+        tree that knows one class only (every cell passable, say) scores at best. A tree that
+        tells the receiver's classes apart carries knowledge; one that does not, a claim."""
+        classes = np.unique(y)
+        recall = np.array([correct[y == c].mean() for c in classes])
+        return bool(recall.mean() > 1.0 / classes.size + 1e-9)
+
+    def _samples_beat_guessing(self, tree: Tree, X: Any, y: Any) -> bool:
+        """Whether a tree's samples S_i (looks in its feature order, labels as indices into its
+        classes) agree with the buffered samples, both ways by nearest neighbour: each buffered
+        sample labelled as the nearest of them beats a constant guess, and those of them whose
+        class the buffer holds mostly carry the label of the nearest buffered sample (better
+        than a guess among their classes). The samples are claims too, and an adopted tree's
+        samples spread into this learner's own trees by recombination."""
+        cols = [self._fidx.get(f, -1) for f in tree.features]
+        both = [j for j, c in enumerate(cols) if c >= 0]
+        if not both:
+            return False
+        n = self._buf_n
+        oldest_first = (self._buf_pos + np.arange(n)) % n
+        mine = np.nan_to_num(self._buf_X[:n][oldest_first][:, [cols[j] for j in both]])
+        theirs = np.nan_to_num(np.asarray(X, dtype=np.float64)[:, both])
+        distance = (mine**2).sum(axis=1)[:, None] + (theirs**2).sum(axis=1)[None, :]
+        distance -= 2.0 * mine @ theirs.T
+        labels = np.array([self._cidx.get(c, -1) for c in tree.classes], dtype=np.int64)
+        said = labels[np.asarray(y, dtype=np.int64)]
+        y_mine = self._buf_y[:n][oldest_first]
+        if not self._beats_guessing(said[np.argmin(distance, axis=1)] == y_mine, y_mine):
+            return False
+        checkable = np.isin(said, y_mine)
+        if not checkable.any():
+            return True  # ground this learner has not met: nothing here says otherwise
+        found = y_mine[np.argmin(distance[:, checkable], axis=0)]
+        said = said[checkable]
+        if np.unique(said).size == 1:
+            return bool((found == said).mean() > 0.5)
+        return self._beats_guessing(found == said, said)
 
     def adopt(
         self,
         tree: Tree | dict,
         origin: str,
-        fitness: float | None = None,
         samples: tuple[Any, Any] | None = None,
     ) -> bool:
         """Let a tree from elsewhere compete; True if it entered the population.
 
-        It is scored on the recent-sample buffer (all out-of-bag for it) by the fitness rule
-        (:meth:`score_tree`). With an empty buffer it gets ``fitness`` (the sender's claim),
-        capped at the population's median. It replaces the weakest tree if it scores higher.
+        It is judged on the recent-sample buffer only (all out-of-bag for it), never on what it
+        claims. To get in it must tell the buffer's classes apart better than a constant guess,
+        a sample of a class it does not know counting as wrong, so that declining to know what
+        it would get wrong gains it nothing (:meth:`_beats_guessing`: a tree that knows one
+        class only, "every cell passable", never passes), and so must its ``samples``, if it
+        brings any (:meth:`_samples_beat_guessing`). It then enters at the fitness it would have
+        had where its vote counts (:meth:`score_tree`) if that is above the weakest tree's,
+        replacing it: a peer's tree that knows ground this learner has not met votes there at
+        the weight it earned on the ground they share. With an empty buffer nothing is adopted.
         Its reservoir starts with ``samples`` (its S_i as :attr:`Member.samples` gives them;
-        empty if None), and it takes the recent samples as a member would have: each with chance
-        ``k / n_trees``, into its reservoir and its counts. It then lives like any tree: its
-        counts keep updating, and it mutates, recombines and dies by the same rules.
+        empty if None), and it takes the recent samples as a member would have: each with
+        chance ``k / n_trees``, into its reservoir and its counts. It then lives like any tree:
+        its counts keep updating, and it mutates, recombines and dies by the same rules.
         """
         tree = Tree.from_dict(tree) if isinstance(tree, dict) else tree.copy()
-        score = self.score_tree(tree)
-        median = float(np.median(self._fitness))
-        if score is None:
-            score = median if fitness is None else min(float(fitness), median)
+        verdicts = self._verdicts(tree)
+        if verdicts is None or not self._beats_guessing(*verdicts):
+            return False
+        if samples is not None and len(samples[1]) and not self._samples_beat_guessing(
+            tree, *samples
+        ):
+            return False
+        score = self._known_score(tree, *verdicts)
         weakest = int(np.argsort(-self._fitness, kind="stable")[-1])
-        if not score > self._fitness[weakest]:
+        if score is None or not score > self._fitness[weakest]:
             return False
         self._add_features(tree.features)
         self._add_classes(tree.classes)

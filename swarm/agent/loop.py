@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from swarm.agent import checkpoint, truth
+from swarm.agent.adoption import AdoptionQuota
 from swarm.agent.controller import PathFollower, StuckDetector
 from swarm.agent.forest import EvolutionaryForest
 from swarm.agent.gossip import Gossip
@@ -130,6 +131,7 @@ class Agent:
         self._costs = np.ones(self.map.shape)
         self._path: list[tuple[int, int]] = []      # the cells of the path being followed
         self._seen_trees: set[str] = set()
+        self._quota = AdoptionQuota(per_share=cfg.share_trees)
         self._pending: list[dict[str, Any]] = []
         self._members: set[str] = set()
         self._stop = False
@@ -426,8 +428,12 @@ class Agent:
             return
         self._seen_trees.add(key)
         samples = offer.get("samples")
-        if self.forest.adopt(tree, origin=str(offer.get("origin") or offer.get("sender")),
+        origin = str(offer.get("sender"))  # its signer: the network checked both
+        if not self._quota.allows(origin, t):
+            return
+        if self.forest.adopt(tree, origin=origin,
                              samples=None if samples is None else (samples["x"], samples["y"])):
+            self._quota.spend(origin, t)
             self.record.trees_adopted += 1
             peer["adopted"] += 1
             self.record.adoptions.append((round(t, 3), round(wallclock.time(), 3)))

@@ -34,7 +34,8 @@ class MeshConfig:
     the base and only ``mode`` and non-empty ``listen``/``connect`` are set over it.
     Inbound: a queue of at most ``queue_size`` messages and ``queue_bytes`` bytes (drop-oldest)
     and, per sender, a token bucket of ``rate_limit`` messages/s with bursts of ``rate_burst``;
-    at most ``tree_queue`` tree bundles wait undecoded for ``take_trees`` (drop-oldest).
+    at most ``tree_queue`` tree bundles wait undecoded for ``take_trees`` (full: the oldest of the
+    sender with the most goes).
     ``extra`` sets any other zenoh option last (json5 path -> value).
     """
 

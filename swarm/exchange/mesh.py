@@ -36,7 +36,7 @@ import itertools
 import logging
 import threading
 import time
-from collections import deque
+from collections import Counter, deque
 from typing import Any
 
 import zenoh
@@ -231,11 +231,19 @@ class Mesh:
         for channel, sender, data in self._inbox.drain():
             if channel in (TREES, BEST):
                 if len(self._bundles) >= self.config.tree_queue:
-                    self._bundles.popleft()
-                    self._inbox.count("dropped_queue_full")
+                    self._drop_oldest_of_busiest()
                 self._bundles.append((channel, sender, data))
             else:
                 self._receive(channel, sender, data)
+
+    def _drop_oldest_of_busiest(self) -> None:
+        """Make room in the bundle queue at the cost of the sender with the most bundles in it,
+        so that one member's flood never pushes out the others' bundles."""
+        queued = Counter(sender for _, sender, _ in self._bundles)
+        busiest = max(queued, key=queued.__getitem__)
+        oldest = next(i for i, item in enumerate(self._bundles) if item[1] == busiest)
+        del self._bundles[oldest]
+        self._inbox.count("dropped_queue_full")
 
     def _receive(self, channel: str, sender: str, data: bytes) -> None:
         """Decode, check against the key it came on and against replays, and apply one message

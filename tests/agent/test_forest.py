@@ -125,7 +125,7 @@ def test_adopted_good_tree_survives_and_helps():
     X_test, y_test = stream(99, 2000)
     receiver = trained(11, 12)
     without = (receiver.predict_many(X_test) == y_test).mean()
-    assert receiver.adopt(good.tree, origin="robot-a", fitness=good.fitness)
+    assert receiver.adopt(good.tree, origin="robot-a")
     with_tree = (receiver.predict_many(X_test) == y_test).mean()
     assert with_tree > without + 0.05
     X, y = stream(12, 400)
@@ -141,19 +141,28 @@ def test_adopted_inverted_tree_dies_out():
     hostile = Tree.from_dict(d)
     # with recent samples to score it, it is refused at the door
     receiver = trained(21, 300)
-    assert not receiver.adopt(hostile, origin="evil", fitness=1.0)
-    # without any (no buffer), it gets in on a capped claim and is culled soon after
+    assert not receiver.adopt(hostile, origin="evil")
+    # without any (no buffer), nothing gets in: there is no evidence, and claims count for none
     blind = trained(22, 300, buffer_size=0)
-    blind._fitness[0] = 0.0  # make room at the bottom for it
-    assert blind.adopt(hostile, origin="evil", fitness=1.0)
-    X, y = stream(23, 1000)
-    for start in range(0, 1000, 10):
-        blind.learn_many(X[start : start + 10], y[start : start + 10])
-        if "evil" not in [s["origin"] for s in blind.stats()]:
-            break
-    else:
-        pytest.fail("the hostile tree survived 1000 samples")
-    assert start < 600
+    blind._fitness[0] = 0.0
+    assert not blind.adopt(sender.fittest(1)[0].tree, origin="good")
+
+
+def test_a_tree_that_declines_to_know_gains_nothing_and_a_constant_claim_gets_no_slot():
+    """A tree that knows one class only (every sample that class, as a liar's "all passable") is
+    right wherever it claims to know, but counted wrong on every sample of another class it
+    cannot tell the receiver's classes apart, so it is refused however the receiver's classes
+    are shared out; an honest tree that knows them gets in."""
+    X, y = stream(60, 600)
+    receiver = EvolutionaryForest(seed=3).learn_many(X[:300], y[:300])
+    receiver._fitness[:] = 0.0  # any score would beat the weakest
+    majority = int(np.bincount(y[300:]).argmax())
+    liar = {"features": ["0"], "classes": [majority], "feature": np.array([-1], np.int32),
+            "threshold": np.zeros(1), "left": np.array([-1], np.int32),
+            "right": np.array([-1], np.int32), "counts": np.array([[1e6]])}  # fmt: skip
+    assert receiver.score_tree(Tree.from_dict(liar)) > 0.9  # right wherever it claims to know
+    assert not receiver.adopt(liar, origin="liar")
+    assert receiver.adopt(trained(61, 2000).fittest(1)[0].tree, origin="honest")
 
 
 def test_adopt_accepts_plain_data_and_rejects_malformed():
@@ -304,11 +313,13 @@ def test_split_cache_matches_a_full_search():
     assert checked > 100
 
 
-def _three_clusters():
+def _four_clusters():
     """draw(classes, n): n points of the given classes, each around its own corner of the unit
-    square (seeded: the same draws every test run)."""
+    square (seeded: the same draws every test run). In the tests below two robots share classes 0
+    and 3 (clear ground and walls, say) and each has one of its own: a peer's tree is judged on
+    the ground they share and brings the class the receiver has not met."""
     rng = np.random.default_rng(0)
-    centres = np.array([[0.2, 0.2], [0.8, 0.2], [0.2, 0.8]])
+    centres = np.array([[0.2, 0.2], [0.8, 0.2], [0.2, 0.8], [0.8, 0.8]])
 
     def draw(classes, n):
         y = rng.choice(classes, n)
@@ -318,18 +329,18 @@ def _three_clusters():
 
 
 def test_adopted_knowledge_adds_to_what_the_receiver_knows():
-    """Robot A has seen classes 0 and 1, robot B classes 0 and 2: after B adopts A's fittest
+    """Robot A has seen classes 0, 3 and 1, robot B 0, 3 and 2: after B adopts A's fittest
     trees it recognises class 1 too, and still recognises its own class 2."""
-    draw = _three_clusters()
+    draw = _four_clusters()
 
     a, b = EvolutionaryForest(seed=1), EvolutionaryForest(seed=2)
     for _ in range(10):
-        a.learn_many(*draw([0, 1], 16))
-        b.learn_many(*draw([0, 2], 16))
+        a.learn_many(*draw([0, 1, 3], 16))
+        b.learn_many(*draw([0, 2, 3], 16))
     X1, y1 = draw([1], 300)
     X2, y2 = draw([2], 300)
     assert (b.predict_many(X1) == y1).mean() == 0.0
-    adopted = sum(b.adopt(m.tree, origin="a", fitness=m.fitness) for m in a.fittest(3))
+    adopted = sum(b.adopt(m.tree, origin="a") for m in a.fittest(3))
     assert adopted >= 1
     assert (b.predict_many(X1) == y1).mean() > 0.8
     assert (b.predict_many(X2) == y2).mean() > 0.8
@@ -340,13 +351,13 @@ def test_an_adopted_tree_brings_its_samples_and_recombination_spreads_them():
     receiver's ``fittest`` gives them back as they came); when the receiver then meets the ground
     that only the sender knew, the adopted tree is among the fittest and the receiver's own
     children, made from the union of the fittest trees' samples, carry the sender's samples."""
-    draw = _three_clusters()
+    draw = _four_clusters()
 
     a = EvolutionaryForest(seed=1, feature_fraction=1.0)
     b = EvolutionaryForest(seed=2, feature_fraction=1.0, recombination_period=10)
     for _ in range(10):
-        a.learn_many(*draw([0, 1], 16))
-        b.learn_many(*draw([0, 2], 16))
+        a.learn_many(*draw([0, 1, 3], 16))
+        b.learn_many(*draw([0, 2, 3], 16))
     sent = a.fittest(1)[0]
     x, y = sent.samples
     assert x.shape == (len(y), 2) and len(y) > 30
@@ -364,7 +375,7 @@ def test_an_adopted_tree_brings_its_samples_and_recombination_spreads_them():
 
     assert own_trees_with_sent_samples() == 0
     for _ in range(4):
-        b.learn_many(*draw([0, 1], 16))
+        b.learn_many(*draw([0, 1, 3], 16))
     assert own_trees_with_sent_samples() >= 1
 
 
@@ -373,13 +384,13 @@ def test_an_adopted_tree_takes_the_receivers_recent_samples_as_a_member():
     recent samples into its reservoir and counts: it knows class 2 at once, gives it a share on
     the receiver's class-2 ground, where the sender's tree alone said class 0, and its first
     grows there split class 2 off."""
-    draw = _three_clusters()
+    draw = _four_clusters()
 
     a = EvolutionaryForest(seed=1, feature_fraction=1.0)
     b = EvolutionaryForest(seed=2, feature_fraction=1.0, k=10, buffer_size=100)
     for _ in range(10):
-        a.learn_many(*draw([0, 1], 16))
-        b.learn_many(*draw([0, 2], 16))
+        a.learn_many(*draw([0, 1, 3], 16))
+        b.learn_many(*draw([0, 2, 3], 16))
     sent = a.fittest(1)[0]
     X2, _ = draw([2], 200)
     assert 2 not in sent.tree.classes
@@ -393,7 +404,7 @@ def test_an_adopted_tree_takes_the_receivers_recent_samples_as_a_member():
     two = got.tree.classes.index(2)
     assert got.tree.counts[0, two] > 10
     assert got.tree.predict_proba(X2)[:, two].mean() > 0.2
-    b.learn_many(*draw([0, 2], 16))
+    b.learn_many(*draw([0, 2, 3], 16))
     (got,) = [m for m in b.fittest(b.n_trees) if m.origin == "a"]
     assert (got.tree.predict(X2) == 2).mean() > 0.9
 
@@ -402,7 +413,7 @@ def test_a_class_few_voters_know_counts_in_proportion_under_a_quorum():
     """One adopted tree is the only one that knows class 2: with ``class_quorum`` its say on
     class 2 is scaled by the share of the vote it holds, so it no longer outvotes the forest."""
     rng = np.random.default_rng(0)
-    centres = np.array([[0.2, 0.2], [0.8, 0.2], [0.5, 0.8]])
+    centres = np.array([[0.2, 0.2], [0.8, 0.2], [0.5, 0.8], [0.8, 0.8]])
 
     def draw(classes, n):
         y = rng.choice(classes, n)
@@ -410,13 +421,13 @@ def test_a_class_few_voters_know_counts_in_proportion_under_a_quorum():
 
     teacher = EvolutionaryForest(seed=3)
     for _ in range(10):
-        teacher.learn_many(*draw([0, 2], 16))
+        teacher.learn_many(*draw([0, 2, 3], 16))
     share = {}
     for quorum in (0.0, 0.5):
         learner = EvolutionaryForest(seed=4, class_quorum=quorum)
         rng = np.random.default_rng(1)
         for _ in range(10):
-            learner.learn_many(*draw([0, 1], 16))
+            learner.learn_many(*draw([0, 1, 3], 16))
         assert learner.adopt(teacher.fittest(1)[0].tree, origin="teacher")
         X2, _ = draw([2], 200)
         proba = learner.predict_proba_many(X2)
