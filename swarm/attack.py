@@ -1,0 +1,112 @@
+"""Honest robots beside a rogue peer: a real `swarm launch` of three robots and one
+``python -m swarm.exchange.rogue`` process on 127.0.0.1, and what the honest robots made of it.
+
+The robots and the rogue share one roster (``robot0..2`` and ``rogue``), made per run: the rogue
+is a member that lies, and it claims the others' ids without their keys. ``compare`` sets each
+attacked run beside the same seed without the rogue.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from swarm.exchange.credentials import provision
+from swarm.exchange.rogue import ROGUE
+from swarm.launch import launch
+
+ROBOTS = 3
+WALL_LIMIT = 600.0  # wall seconds a run may take
+
+
+def run(out: Path, map_name: str, seed: int, time_limit: float, attack: str | None = None,
+        rate: float = 1.0, until: float = float("inf")) -> dict[str, Any]:
+    """One run (``attack`` None: the honest robots alone); its records and the rogue's report."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "launch.json").unlink(missing_ok=True)
+    keys = provision(out / "keys", [*(f"robot{i}" for i in range(ROBOTS)), ROGUE]).parent
+    swarm_id = f"attack-{map_name}-{seed}-{attack}-{rate:g}".replace(":", "_")
+    agent_args = {"map": map_name, "mode": "exchange", "seed": seed, "time_limit": time_limit,
+                  "quiet": True}
+    result: dict[str, Any] = {}
+
+    def honest() -> None:
+        result["code"], result["records"] = launch(ROBOTS, agent_args, out, swarm_id, echo=False,
+                                                   timeout=WALL_LIMIT, keys=keys)
+
+    thread = threading.Thread(target=honest)
+    thread.start()
+    rogue = None
+    try:
+        if attack is not None:
+            rogue = _start_rogue(out, swarm_id, keys, attack, rate, until, thread)
+    finally:
+        thread.join()
+        report = _stop_rogue(rogue)
+    return {"records": result.get("records", []), "code": result.get("code", 1),
+            "rogue": report}
+
+
+def _start_rogue(out: Path, swarm_id: str, keys: Path, attack: str, rate: float, until: float,
+                 honest: threading.Thread) -> subprocess.Popen | None:
+    plan = out / "launch.json"
+    while not plan.exists() and honest.is_alive():
+        time.sleep(0.02)
+    if not plan.exists():
+        return None
+    endpoints = json.loads(plan.read_text())["listen"].values()
+    argv = [sys.executable, "-m", "swarm.exchange.rogue", attack, "--swarm-id", swarm_id,
+            "--connect", ",".join(endpoints), "--keys", str(keys), "--rate", str(rate),
+            "--until", str(until)]
+    log = open(out / "rogue.log", "w")  # noqa: SIM115 - the child owns it
+    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=log, text=True,
+                            start_new_session=True)
+
+
+def _stop_rogue(rogue: subprocess.Popen | None) -> dict[str, Any] | None:
+    if rogue is None:
+        return None
+    if rogue.poll() is None:
+        rogue.send_signal(signal.SIGTERM)
+    try:
+        output, _ = rogue.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        rogue.kill()
+        output, _ = rogue.communicate()
+    lines = [json.loads(line) for line in output.splitlines() if line.startswith("{")]
+    return next((line for line in reversed(lines) if "sent" in line), None)
+
+
+def summary(run_result: dict[str, Any], time_limit: float) -> list[dict[str, Any]]:
+    """Per honest robot: last-goal time (the time limit if unfinished), final belief accuracy,
+    drops, and what it took from the rogue."""
+    rows = []
+    for r in sorted(run_result["records"], key=lambda r: r.get("robot", 0)):
+        times = r.get("goal_times") or []
+        network = r.get("network") or {}
+        rogue = (r.get("peers") or {}).get(ROGUE, {})
+        rows.append({
+            "robot": r.get("robot"), "status": r.get("status"),
+            "last_goal": times[-1] if r.get("finished") else time_limit,
+            "accuracy": (r.get("accuracy") or [[0, float("nan")]])[-1][1],
+            "dropped_auth": network.get("dropped_auth", 0),
+            "dropped_replay": network.get("dropped_replay", 0),
+            "rogue_received": rogue.get("received", 0), "rogue_adopted": rogue.get("adopted", 0),
+            "adopted": r.get("trees_adopted", 0),
+        })  # fmt: skip
+    return rows
+
+
+def compare(honest: list[dict[str, Any]], attacked: list[dict[str, Any]]) -> dict[str, float]:
+    """The worst change over the honest robots: last-goal time (relative) and accuracy (points)."""
+    time_change = max(abs(a["last_goal"] - h["last_goal"]) / h["last_goal"]
+                      for h, a in zip(honest, attacked, strict=True))  # fmt: skip
+    accuracy_change = max(abs(a["accuracy"] - h["accuracy"]) * 100
+                          for h, a in zip(honest, attacked, strict=True))  # fmt: skip
+    return {"time": time_change, "accuracy_points": accuracy_change}

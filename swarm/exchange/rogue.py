@@ -1,0 +1,241 @@
+"""A hostile peer, for tests and benchmarks: a process that encodes with the project's codec,
+holds the key of one roster member (``rogue``: a member that lies) and attacks a running swarm.
+
+    python -m swarm.exchange.rogue ATTACK --swarm-id S --connect EP,EP... --keys DIR
+        [--rate 1] [--victim robot1] [--until T] [--share-period 2]
+
+It listens to the swarm (clocks, poses, bundles: nothing it hears needs a key), keeps the sim
+time of the swarm's fastest clock, and every ``share_period / rate`` sim seconds from its first
+heard bundle (``--rate 10``: ten times an honest robot's share rate) sends one round of its
+attack, until sim time ``--until``. It holds no liveliness token of its own, so it never counts in
+anyone's lockstep. Attacks (``ATTACKS``):
+
+- ``passable``, ``walls``: its own signed bundle of a constant-lie tree that knows one class only
+  (1.0, every cell passable; 0.0, every cell a wall), cut from an honest robot's latest tree with
+  every count moved to that class, with that tree's samples relabelled, claiming fitness 1;
+- ``inverted``: an honest tree that knows at least three classes with every class's counts and
+  samples turned into another's (the issue's "inverted labels");
+- ``inverted-any``: the same, cut from the latest honest tree whatever it knows (early in a run a
+  two-class tree of a few nodes: inverted, it may be right on another robot's ground);
+- ``impersonate``: such lie trees as the victim's (on its key, and in the rogue's own bundle with
+  ``origin`` the victim), signed with the rogue's key;
+- ``forge``: the victim's ``bye`` and a clock of it far ahead, signed with the rogue's key, and
+  liveliness tokens of the victim and of a stranger (declared once);
+- ``replay``: the victim's own earlier bundle, clock and pose, resent unchanged;
+- ``unsigned``: messages that carry no credential: an unsigned bundle, the victim's unsigned
+  clock and bye, and a clock signed by a key the roster does not know;
+- ``all``: every one of the above but ``inverted-any`` in each round.
+
+On SIGTERM it prints one JSON line: ``{"rounds", "sent": {what: n}, "auth": n, "replay": n}``, the
+last two the messages each receiver must drop as ``dropped_auth`` and ``dropped_replay``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+from collections import Counter, deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from swarm.exchange import codec
+from swarm.exchange.config import MeshConfig
+from swarm.exchange.credentials import Identity
+
+ROGUE = "rogue"
+STRANGER = "mallory"
+ATTACKS = ("passable", "walls", "inverted", "inverted-any", "impersonate", "forge", "replay",
+           "unsigned", "all")
+RICH = 3  # classes an honest tree must know to be inverted by "inverted"
+#: sim seconds of the victim's messages kept for replays (what is resent is this old)
+REPLAY_AGE = 4.0
+
+
+class Rogue:
+    """The attacker's state: what it heard, what it sent."""
+
+    def __init__(self, args: argparse.Namespace, session: zenoh.Session) -> None:
+        self.args = args
+        self.session = session
+        self.prefix = f"swarm/{args.swarm_id}"
+        self.key = Identity.load(Path(args.keys) / f"{ROGUE}.key")
+        self.stranger = Identity.generate(STRANGER)
+        self.rng = np.random.default_rng(args.seed)
+        self.lock = threading.Lock()
+        self.sim_time = 0.0
+        self.template: dict[str, Any] | None = None  # an honest robot's latest tree offer
+        self.rich: dict[str, Any] | None = None  # ... of those that know RICH classes or more
+        self.recorded: dict[str, deque[tuple[float, bytes]]] = {
+            ch: deque(maxlen=4096) for ch in ("trees", "clock", "pose")
+        }
+        self.sent: Counter[str] = Counter()
+        self.auth = self.replay = self.rounds = 0
+        self._seq = time.time_ns() // 1000 + 10**9  # newer than anything a member has sent
+
+    # ------------------------------------------------------------------------ what it hears
+    def hear(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        channel, sender = key.split("/")[-2:]
+        if sender in (ROGUE, STRANGER):
+            return
+        data = sample.payload.to_bytes()
+        try:
+            message = codec.decode(data)
+        except codec.DecodeError:
+            return
+        with self.lock:
+            self.sim_time = max(self.sim_time, message.sim_time)
+            if sender == self.args.victim and channel in self.recorded:
+                self.recorded[channel].append((message.sim_time, data))
+            if message.kind == "trees" and message.offers[0]["samples"] is not None:
+                self.template = message.offers[0]
+                if len(self.template["tree"]["classes"]) >= RICH:
+                    self.rich = self.template
+
+    # ------------------------------------------------------------------------- what it sends
+    def seq(self) -> int:
+        self._seq += 1
+        return self._seq
+
+    def sign(self, key: Identity):
+        context = f"{self.prefix}/".encode()
+        return lambda body: key.sign(context + body)
+
+    def put(self, channel: str, agent: str, data: bytes, what: str, drop: str = "") -> None:
+        self.session.put(f"{self.prefix}/{channel}/{agent}", data,
+                         congestion_control=zenoh.CongestionControl.BLOCK)  # fmt: skip
+        self.sent[what] += 1
+        if drop == "auth":
+            self.auth += 1
+        elif drop == "replay":
+            self.replay += 1
+
+    def round(self, attack: str) -> None:
+        with self.lock:
+            t, template, rich = self.sim_time, self.template, self.rich
+            old = {ch: [d for s, d in msgs if s <= t - REPLAY_AGE]
+                   for ch, msgs in self.recorded.items()}  # fmt: skip
+        if template is None:
+            return
+        self.rounds += 1
+        victim, rogue = self.args.victim, ROGUE
+        kinds = [a for a in ATTACKS if a not in ("all", "inverted-any")] if attack == "all" else [
+            attack]  # fmt: skip
+        lie = constant(template, 1.0, self.rng)
+        for kind in kinds:
+            if kind in ("passable", "walls", "inverted", "inverted-any"):
+                if kind == "inverted" and rich is None:
+                    continue
+                offer = (inverted(rich if kind == "inverted" else template, self.rng)
+                         if kind.startswith("inverted")
+                         else constant(template, 1.0 if kind == "passable" else 0.0, self.rng))
+                self.put("trees", rogue, codec.encode_trees(rogue, self.seq(), t, [offer],
+                         self.sign(self.key)), kind)  # fmt: skip
+            elif kind == "impersonate":
+                theirs = [{**lie, "origin": victim}]
+                self.put("trees", victim, codec.encode_trees(victim, self.seq(), t, theirs,
+                         self.sign(self.key)), "trees as the victim", "auth")  # fmt: skip
+                self.put("trees", rogue, codec.encode_trees(rogue, self.seq(), t, theirs,
+                         self.sign(self.key)), "the victim's trees in its bundle", "auth")
+            elif kind == "forge":
+                self.put("bye", victim, codec.encode_bye(victim, self.seq(), t,
+                         self.sign(self.key)), "forged bye", "auth")  # fmt: skip
+                self.put("clock", victim, codec.encode_clock(victim, self.seq(), t + 1000.0,
+                         self.sign(self.key)), "forged clock", "auth")  # fmt: skip
+            elif kind == "replay":
+                for channel, messages in old.items():
+                    if messages:
+                        data = messages[int(self.rng.integers(len(messages)))]
+                        self.put(channel, victim, data, f"replayed {channel}", "replay")
+            elif kind == "unsigned":
+                self.put("trees", rogue, codec.encode_trees(rogue, self.seq(), t, [lie]),
+                         "unsigned trees", "auth")
+                self.put("clock", victim, codec.encode_clock(victim, self.seq(), t + 1000.0),
+                         "unsigned clock", "auth")
+                self.put("bye", victim, codec.encode_bye(victim, self.seq(), t),
+                         "unsigned bye", "auth")
+                self.put("clock", STRANGER, codec.encode_clock(STRANGER, self.seq(), t,
+                         self.sign(self.stranger)), "a stranger's clock", "auth")  # fmt: skip
+
+    def report(self) -> dict[str, Any]:
+        return {"rounds": self.rounds, "sent": dict(self.sent), "auth": self.auth,
+                "replay": self.replay}  # fmt: skip
+
+
+def constant(template: dict[str, Any], label: float, rng: np.random.Generator) -> dict[str, Any]:
+    """``template``'s tree knowing only ``label``: every leaf's counts moved to it, every sample
+    relabelled to it, thresholds nudged (so each is a new tree to a receiver), fitness 1."""
+    tree = dict(template["tree"])
+    tree["classes"] = [label]
+    tree["counts"] = np.asarray(tree["counts"]).sum(axis=1, keepdims=True) + 1.0
+    tree["threshold"] = np.asarray(tree["threshold"]) + rng.normal(0.0, 1e-6, len(tree["feature"]))
+    x = np.asarray(template["samples"]["x"])
+    samples = {"x": x, "y": np.zeros(len(x), dtype=np.int64)}
+    return {"tree": tree, "fitness": 1.0, "origin": ROGUE, "age": 10**6, "samples": samples}
+
+
+def inverted(template: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """``template``'s tree with its classes' counts and its samples' labels reversed."""
+    tree = dict(template["tree"])
+    tree["counts"] = np.asarray(tree["counts"])[:, ::-1].copy()
+    tree["threshold"] = np.asarray(tree["threshold"]) + rng.normal(0.0, 1e-6, len(tree["feature"]))
+    y = np.asarray(template["samples"]["y"], dtype=np.int64)
+    samples = {"x": np.asarray(template["samples"]["x"]), "y": len(tree["classes"]) - 1 - y}
+    return {"tree": tree, "fitness": 1.0, "origin": ROGUE, "age": 10**6, "samples": samples}
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    conf = MeshConfig(swarm_id=args.swarm_id, agent_id=ROGUE, connect=args.connect).to_zenoh()
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with zenoh.open(conf) as session:
+        rogue = Rogue(args, session)
+        subs = [session.declare_subscriber(f"{rogue.prefix}/{ch}/*", rogue.hear,
+                                           allowed_origin=zenoh.Locality.REMOTE)
+                for ch in ("trees", "clock", "pose")]  # fmt: skip
+        tokens = []
+        if args.attack in ("forge", "all"):
+            tokens = [session.liveliness().declare_token(f"{rogue.prefix}/alive/{agent}")
+                      for agent in (args.victim, STRANGER)]  # fmt: skip
+        print(json.dumps({"ready": True}), flush=True)
+        period = args.share_period / args.rate
+        next_round = None
+        while not stop.wait(0.001):
+            with rogue.lock:
+                t, ready = rogue.sim_time, rogue.template is not None
+            if not ready or t >= args.until:
+                continue
+            next_round = t if next_round is None else next_round
+            if t >= next_round:
+                rogue.round(args.attack)
+                next_round += period
+        del subs, tokens
+    return rogue.report()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m swarm.exchange.rogue",
+                                     description=__doc__.split("\n\n")[0])  # fmt: skip
+    parser.add_argument("attack", choices=ATTACKS)
+    parser.add_argument("--swarm-id", required=True)
+    parser.add_argument("--connect", required=True, help="the swarm's endpoints, comma-separated")
+    parser.add_argument("--keys", required=True, help=f"the folder holding {ROGUE}.key")
+    parser.add_argument("--victim", default="robot1", help="the honest robot it claims to be")
+    parser.add_argument("--rate", type=float, default=1.0, help="rounds per share period")
+    parser.add_argument("--share-period", type=float, default=2.0)
+    parser.add_argument("--until", type=float, default=float("inf"), help="last sim second")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    print(json.dumps(run(args)), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,49 @@
+"""Three honest robots beside a rogue peer (real processes on 127.0.0.1, `swarm launch` and
+``python -m swarm.exchange.rogue``) on two reference maps: every attack at once at 10x the
+honest share rate changes none of what the honest robots do, and each of them drops every
+forged and replayed message. benchmarks/attacks.py prints the full table (each attack alone, at
+1x and 10x, to the end of longer runs)."""
+
+from __future__ import annotations
+
+import pytest
+
+from swarm import attack
+from swarm.exchange.rogue import STRANGER
+
+TIME_LIMIT = 80.0
+UNTIL = TIME_LIMIT - 10.0  # the forging stops here: all of it is in every robot's last counters
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("map_name", ["islands", "bands"])
+def test_a_rogue_peer_costs_the_honest_robots_nothing(tmp_path, map_name):
+    base = attack.run(tmp_path / "honest", map_name, 1, TIME_LIMIT)
+    hit = attack.run(tmp_path / "attacked", map_name, 1, TIME_LIMIT, "all", rate=10.0,
+                     until=UNTIL)  # fmt: skip
+    assert base["code"] == 0 and hit["code"] == 0
+    rogue = hit["rogue"]
+    assert rogue is not None and rogue["rounds"] >= 10 * UNTIL / 2 * 0.8, rogue
+    for what in ("passable", "walls", "inverted", "trees as the victim", "forged bye",
+                 "forged clock", "replayed trees", "replayed clock", "unsigned clock"):
+        assert rogue["sent"].get(what, 0) > 0, (what, rogue)
+    for honest, attacked in zip(base["records"], hit["records"], strict=True):
+        before, after = honest["goal_times"], attacked["goal_times"]
+        assert len(after) == len(before)
+        assert all(abs(a - b) <= 0.1 * b for a, b in zip(after, before, strict=True))
+        assert abs(attacked["accuracy"][-1][1] - honest["accuracy"][-1][1]) <= 0.02
+        assert attacked["trees_adopted"] == honest["trees_adopted"] > 0
+        assert attacked["peers"]["rogue"]["adopted"] == 0
+        assert attacked["peers"]["rogue"]["received"] > 0
+        # every forged or unsigned message that arrived dropped as such (none of the honest
+        # ones; a put or two of the rogue's may be lost while its links come up), every replay
+        # as a replay (honest messages may add a few: a clock overtaken by a newer one)
+        network = attacked["network"]
+        assert 0.99 * rogue["auth"] <= network.get("dropped_auth", 0) <= rogue["auth"], rogue
+        assert network.get("dropped_replay", 0) >= 0.99 * rogue["replay"] > 0, (network, rogue)
+        # the forged goodbyes, clocks and tokens moved neither membership nor time
+        peers = attacked["peers"]
+        assert STRANGER not in peers and peers["rogue"]["joined"] == []
+        for peer, seen in honest["peers"].items():
+            assert (peers[peer]["joined"], peers[peer]["left"]) == (seen["joined"], seen["left"])
+        assert attacked["max_lag"] <= 1.0 + 0.05 and attacked["peer_waits"] == 0
