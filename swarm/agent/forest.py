@@ -20,10 +20,10 @@ All six steps of the paper's algorithm, per learned sample (or batch of samples)
    ignorant of it, not evidence against it; then the votes are normalised over classes).
 
 Exchange (:meth:`adopt`): a tree from elsewhere is judged on the recent samples only, never on
-what it claims: it must tell their classes apart better than a constant guess (a class it does
-not know counting as wrong), and so must the samples it brings; it enters at the fitness rule's
-score on the classes it knows; it brings its own samples and takes each recent sample with
-chance ``k / n_trees``, as it would have as a member, so that it also knows this learner's ground.
+what it claims: one that knows a single class is refused, the samples it brings must agree with
+this learner's, and it enters at the fitness rule's score on the classes it knows; it brings its
+own samples and takes each recent sample with chance ``k / n_trees``, as it would have as a
+member, so that it also knows this learner's ground.
 
 Features are named. ``learn_one(x: dict, y)`` takes names from the dict keys; a missing feature is
 NaN internally and goes right at every split on it; a new name is added to the forest and to each
@@ -1005,40 +1005,34 @@ class EvolutionaryForest:
 
     @staticmethod
     def _beats_guessing(correct: np.ndarray, y: np.ndarray) -> bool:
-        """Whether the mean over the buffer's classes of the share of each class classified
-        right is above 1 / (number of classes): what any constant guess scores, and so what a
-        tree that knows one class only (every cell passable, say) scores at best. A tree that
-        tells the receiver's classes apart carries knowledge; one that does not, a claim."""
+        """Whether the mean over the classes of ``y`` of the share of each classified right is
+        above 1 / (number of classes): what any constant guess scores."""
         classes = np.unique(y)
         recall = np.array([correct[y == c].mean() for c in classes])
         return bool(recall.mean() > 1.0 / classes.size + 1e-9)
 
-    def _samples_beat_guessing(self, tree: Tree, X: Any, y: Any) -> bool:
+    def _samples_agree(self, tree: Tree, X: Any, y: Any) -> bool:
         """Whether a tree's samples S_i (looks in its feature order, labels as indices into its
-        classes) agree with the buffered samples, both ways by nearest neighbour: each buffered
-        sample labelled as the nearest of them beats a constant guess, and those of them whose
-        class the buffer holds mostly carry the label of the nearest buffered sample (better
-        than a guess among their classes). The samples are claims too, and an adopted tree's
-        samples spread into this learner's own trees by recombination."""
+        classes) agree with what this learner measured: those of a class the buffer holds mostly
+        carry the label of the nearest buffered sample (with several such classes, better than
+        a guess among them). Samples of ground this learner has not met say nothing against
+        it. The samples are claims too, and an adopted tree's samples spread into this
+        learner's own trees by recombination."""
         cols = [self._fidx.get(f, -1) for f in tree.features]
         both = [j for j, c in enumerate(cols) if c >= 0]
-        if not both:
-            return False
-        n = self._buf_n
-        oldest_first = (self._buf_pos + np.arange(n)) % n
-        mine = np.nan_to_num(self._buf_X[:n][oldest_first][:, [cols[j] for j in both]])
-        theirs = np.nan_to_num(np.asarray(X, dtype=np.float64)[:, both])
-        distance = (mine**2).sum(axis=1)[:, None] + (theirs**2).sum(axis=1)[None, :]
-        distance -= 2.0 * mine @ theirs.T
         labels = np.array([self._cidx.get(c, -1) for c in tree.classes], dtype=np.int64)
         said = labels[np.asarray(y, dtype=np.int64)]
-        y_mine = self._buf_y[:n][oldest_first]
-        if not self._beats_guessing(said[np.argmin(distance, axis=1)] == y_mine, y_mine):
-            return False
-        checkable = np.isin(said, y_mine)
+        n = self._buf_n
+        mine_y = self._buf_y[:n]
+        checkable = np.isin(said, mine_y)
         if not checkable.any():
-            return True  # ground this learner has not met: nothing here says otherwise
-        found = y_mine[np.argmin(distance[:, checkable], axis=0)]
+            return True
+        if not both:
+            return False
+        mine = np.nan_to_num(self._buf_X[:n][:, [cols[j] for j in both]])
+        theirs = np.nan_to_num(np.asarray(X, dtype=np.float64)[checkable][:, both])
+        distance = (mine**2).sum(axis=1)[None, :] - 2.0 * theirs @ mine.T
+        found = mine_y[np.argmin(distance, axis=1)]
         said = said[checkable]
         if np.unique(said).size == 1:
             return bool((found == said).mean() > 0.5)
@@ -1053,26 +1047,27 @@ class EvolutionaryForest:
         """Let a tree from elsewhere compete; True if it entered the population.
 
         It is judged on the recent-sample buffer only (all out-of-bag for it), never on what it
-        claims. To get in it must tell the buffer's classes apart better than a constant guess,
-        a sample of a class it does not know counting as wrong, so that declining to know what
-        it would get wrong gains it nothing (:meth:`_beats_guessing`: a tree that knows one
-        class only, "every cell passable", never passes), and so must its ``samples``, if it
-        brings any (:meth:`_samples_beat_guessing`). It then enters at the fitness it would have
-        had where its vote counts (:meth:`score_tree`) if that is above the weakest tree's,
-        replacing it: a peer's tree that knows ground this learner has not met votes there at
-        the weight it earned on the ground they share. With an empty buffer nothing is adopted.
-        Its reservoir starts with ``samples`` (its S_i as :attr:`Member.samples` gives them;
-        empty if None), and it takes the recent samples as a member would have: each with
+        claims. A tree that knows one class only ("every cell passable", "every cell a wall")
+        is a constant claim: scored only where it claims to know, it would score perfectly, so
+        it never gets in; one that knows every class of the buffer must tell them apart better
+        than a constant guess (:meth:`_beats_guessing`). Its ``samples``, if it brings any,
+        must agree with this learner's (:meth:`_samples_agree`). It enters at the fitness it
+        would have had where its vote counts (:meth:`score_tree`) if that is above the weakest
+        tree's, replacing it: a peer's tree that knows ground this learner has not met votes
+        there at the weight it earned on the ground they share. With an empty buffer nothing is
+        adopted. Its reservoir starts with ``samples`` (its S_i as :attr:`Member.samples` gives
+        them; empty if None), and it takes the recent samples as a member would have: each with
         chance ``k / n_trees``, into its reservoir and its counts. It then lives like any tree:
         its counts keep updating, and it mutates, recombines and dies by the same rules.
         """
         tree = Tree.from_dict(tree) if isinstance(tree, dict) else tree.copy()
         verdicts = self._verdicts(tree)
-        if verdicts is None or not self._beats_guessing(*verdicts):
-            return False
-        if samples is not None and len(samples[1]) and not self._samples_beat_guessing(
-            tree, *samples
-        ):
+        if verdicts is None or int((tree.counts[0] > 0).sum()) < 2:
+            return False  # no evidence; or a constant claim, whatever its score
+        known = [self._cidx.get(c, -1) for c, n in zip(tree.classes, tree.counts[0]) if n > 0]
+        if np.isin(verdicts[1], known).all() and not self._beats_guessing(*verdicts):
+            return False  # it knows all this learner's ground and cannot tell it apart
+        if samples is not None and len(samples[1]) and not self._samples_agree(tree, *samples):
             return False
         score = self._known_score(tree, *verdicts)
         weakest = int(np.argsort(-self._fitness, kind="stable")[-1])
