@@ -8,6 +8,7 @@ attacked run beside the same seed without the rogue.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import signal
 import subprocess
@@ -31,7 +32,8 @@ def run(out: Path, map_name: str, seed: int, time_limit: float, attack: str | No
     out.mkdir(parents=True, exist_ok=True)
     (out / "launch.json").unlink(missing_ok=True)
     keys = provision(out / "keys", [*(f"robot{i}" for i in range(ROBOTS)), ROGUE]).parent
-    swarm_id = f"attack-{map_name}-{seed}-{attack}-{rate:g}".replace(":", "_")
+    tag = hashlib.blake2b(str(attack).encode(), digest_size=4).hexdigest()  # ids are short
+    swarm_id = f"attack-{map_name}-{seed}-{tag}-{rate:g}".replace(":", "_")
     agent_args = {"map": map_name, "mode": "exchange", "seed": seed, "time_limit": time_limit,
                   "quiet": True}
     result: dict[str, Any] = {}

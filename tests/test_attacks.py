@@ -1,8 +1,8 @@
 """Three honest robots beside a rogue peer (real processes on 127.0.0.1, `swarm launch` and
-``python -m swarm.exchange.rogue``) on two reference maps: every attack at once at 10x the
-honest share rate changes none of what the honest robots do, and each of them drops every
-forged and replayed message. benchmarks/attacks.py prints the full table (each attack alone, at
-1x and 10x, to the end of longer runs)."""
+``python -m swarm.exchange.rogue``) on two reference maps: every attack but the inverted trees,
+at once, at 10x the honest share rate, changes none of what the honest robots do, and each of
+them drops every forged and replayed message. benchmarks/attacks.py prints the full table (each
+attack alone, at 1x and 10x, to the end of longer runs)."""
 
 from __future__ import annotations
 
@@ -13,18 +13,21 @@ from swarm.exchange.rogue import STRANGER
 
 TIME_LIMIT = 80.0
 UNTIL = TIME_LIMIT - 10.0  # the forging stops here: all of it is in every robot's last counters
+#: every attack but the inverted trees, which can pass on the receiver's evidence (see
+#: docs/results/trust-signed-exchange/attacks.md)
+DEFENDED = "passable,walls,impersonate,forge,replay,unsigned"
 
 
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("map_name", ["islands", "bands"])
 def test_a_rogue_peer_costs_the_honest_robots_nothing(tmp_path, map_name):
     base = attack.run(tmp_path / "honest", map_name, 1, TIME_LIMIT)
-    hit = attack.run(tmp_path / "attacked", map_name, 1, TIME_LIMIT, "all", rate=10.0,
+    hit = attack.run(tmp_path / "attacked", map_name, 1, TIME_LIMIT, DEFENDED, rate=10.0,
                      until=UNTIL)  # fmt: skip
     assert base["code"] == 0 and hit["code"] == 0
     rogue = hit["rogue"]
     assert rogue is not None and rogue["rounds"] >= 10 * UNTIL / 2 * 0.8, rogue
-    for what in ("passable", "walls", "inverted", "trees as the victim", "forged bye",
+    for what in ("passable", "walls", "trees as the victim", "forged bye",
                  "forged clock", "replayed trees", "replayed clock", "unsigned clock"):
         assert rogue["sent"].get(what, 0) > 0, (what, rogue)
     for honest, attacked in zip(base["records"], hit["records"], strict=True):

@@ -24,7 +24,8 @@ anyone's lockstep. Attacks (``ATTACKS``):
 - ``replay``: the victim's own earlier bundle, clock and pose, resent unchanged;
 - ``unsigned``: messages that carry no credential: an unsigned bundle, the victim's unsigned
   clock and bye, and a clock signed by a key the roster does not know;
-- ``all``: every one of the above but ``inverted-any`` in each round.
+- ``all``: every one of the above but ``inverted-any`` in each round (or name several, with
+  commas).
 
 On SIGTERM it prints one JSON line: ``{"rounds", "sent": {what: n}, "auth": n, "replay": n}``, the
 last two the messages each receiver must drop as ``dropped_auth`` and ``dropped_replay``.
@@ -126,8 +127,8 @@ class Rogue:
             return
         self.rounds += 1
         victim, rogue = self.args.victim, ROGUE
-        kinds = [a for a in ATTACKS if a not in ("all", "inverted-any")] if attack == "all" else [
-            attack]  # fmt: skip
+        kinds = ([a for a in ATTACKS if a not in ("all", "inverted-any")] if attack == "all"
+                 else attack.split(","))  # fmt: skip
         lie = constant(template, 1.0, self.rng)
         for kind in kinds:
             if kind in ("passable", "walls", "inverted", "inverted-any"):
@@ -201,7 +202,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                                            allowed_origin=zenoh.Locality.REMOTE)
                 for ch in ("trees", "clock", "pose")]  # fmt: skip
         tokens = []
-        if args.attack in ("forge", "all"):
+        if {"forge", "all"} & set(args.attack.split(",")):
             tokens = [session.liveliness().declare_token(f"{rogue.prefix}/alive/{agent}")
                       for agent in (args.victim, STRANGER)]  # fmt: skip
         print(json.dumps({"ready": True}), flush=True)
@@ -223,7 +224,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m swarm.exchange.rogue",
                                      description=__doc__.split("\n\n")[0])  # fmt: skip
-    parser.add_argument("attack", choices=ATTACKS)
+    parser.add_argument("attack", help=f"one of {', '.join(ATTACKS)}, or several, comma-separated")
     parser.add_argument("--swarm-id", required=True)
     parser.add_argument("--connect", required=True, help="the swarm's endpoints, comma-separated")
     parser.add_argument("--keys", required=True, help=f"the folder holding {ROGUE}.key")
@@ -233,6 +234,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--until", type=float, default=float("inf"), help="last sim second")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
+    unknown = set(args.attack.split(",")) - set(ATTACKS)
+    if unknown:
+        parser.error(f"unknown attack {sorted(unknown)[0]!r} (known: {', '.join(ATTACKS)})")
     print(json.dumps(run(args)), flush=True)
     return 0
 

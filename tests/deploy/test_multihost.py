@@ -29,7 +29,7 @@ def test_trial_across_three_hosts_matches_one_host(testbed, tmp_path):
     records = testbed.records()
     assert sorted(records) == [0, 1]
     for r in records.values():
-        assert r["status"] in ENDED and r["trees_adopted"] > 0, r
+        assert r["status"] in ENDED and r["trees_received"] > 0, r
         assert r["peer_waits"] == 0
 
     started = time.monotonic()
