@@ -108,6 +108,32 @@ def _add_router_command(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(run=run)
 
 
+def _add_keys_command(sub: argparse._SubParsersAction) -> None:
+    """`swarm keys` (owned by swarm.exchange): a swarm's credentials, for hosts to share."""
+    parser = sub.add_parser("keys", help="make a swarm's credentials: a roster of public keys "
+                            "and one private key per robot")
+    parser.add_argument("-n", "--robots", type=int, default=3,
+                        help="robots robot0..robot(N-1) (default 3)")
+    parser.add_argument("--ids", help="comma-separated agent ids instead of robot0..")
+    parser.add_argument("--out", default="keys", help="folder to write (default keys)")
+
+    def run(args: argparse.Namespace) -> int:
+        from swarm.exchange.credentials import provision
+
+        ids = _names(args.ids) or tuple(f"robot{i}" for i in range(args.robots))
+        if not ids or args.robots < 1:
+            raise CliError("keys: need at least one robot")
+        try:
+            roster = provision(args.out, ids)
+        except (OSError, ValueError) as exc:
+            raise CliError(f"keys: {exc}") from None
+        print(f"wrote {roster} and a private key <id>.key for each of {', '.join(ids)}: "
+              f"the roster goes to every host, each key to its robot's host only")
+        return 0
+
+    parser.set_defaults(run=run)
+
+
 def _run_options() -> argparse.ArgumentParser:
     """Options shared by every command that runs robots: config file and its common overrides."""
     common = argparse.ArgumentParser(add_help=False)
@@ -162,6 +188,10 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     agent.add_argument("--connect", default="", help="zenoh endpoints to connect to, "
                        "comma-separated")
     agent.add_argument("--zenoh-config", metavar="FILE", help="a zenoh json5 config file")
+    agent.add_argument("--key", metavar="FILE", help="this robot's private key (exchange mode; "
+                       "`swarm keys` makes one per robot)")
+    agent.add_argument("--roster", metavar="FILE", help="the swarm's roster of public keys "
+                       "(exchange mode)")
     agent.add_argument("--expect-peers", type=int, default=0,
                        help="wait (up to a minute) for this many peers before starting")
     agent.add_argument("--out", default="runs/latest", help="folder for record and checkpoint")
@@ -186,6 +216,8 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
                         "checkpoint (default off)")
     launch.add_argument("--max-restarts", type=_positive_int, default=3,
                         help="restarts of one robot at most (default 3)")
+    launch.add_argument("--keys", metavar="DIR", help="the robots' credentials (roster.json, "
+                        "robotI.key; default: new ones in OUT/keys)")
     launch.set_defaults(run=_run_launch)
     demo = sub.add_parser("demo", parents=[common],
                           help="3 robots with exchange on the bands map, recording saved")
@@ -193,7 +225,8 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
         parser.add_argument("--view", action="store_true", help="watch the run live in rerun "
                             "(native viewer with a display, else a web viewer on 127.0.0.1)")
     demo.set_defaults(run=_run_demo, robots=3, swarm_id=None, out="runs/demo",
-                      rerun="runs/demo/demo.rrd", resume=False, restart="off", max_restarts=3)
+                      rerun="runs/demo/demo.rrd", resume=False, restart="off", max_restarts=3,
+                      keys=None)
 
     cfg = sub.add_parser("config", help="show the effective configuration")
     csub = cfg.add_subparsers(dest="config_command", required=True, metavar="CONFIG_COMMAND")
@@ -320,25 +353,33 @@ def _check_swarm_id(swarm_id: str) -> None:
 
 
 def _mesh_config(args: argparse.Namespace, agent_id: str):
+    """The mesh's config and this robot's credentials, checked before any work starts."""
     from swarm.exchange.config import MeshConfig
+    from swarm.exchange.credentials import CredentialError, Identity, Roster
 
     try:
-        return MeshConfig(swarm_id=args.swarm_id, agent_id=agent_id,
-                          mode=args.zenoh_mode or _file_mode(args.zenoh_config),
-                          listen=args.listen, connect=args.connect,
-                          config_file=args.zenoh_config)
+        config = MeshConfig(swarm_id=args.swarm_id, agent_id=agent_id,
+                            mode=args.zenoh_mode or _file_mode(args.zenoh_config),
+                            listen=args.listen, connect=args.connect,
+                            config_file=args.zenoh_config)
+        if not (args.key and args.roster):
+            raise CliError("exchange mode needs --key and --roster: `swarm keys` makes them "
+                           "(`swarm launch` makes its own)")
+        return config, Identity.load(args.key), Roster.load(args.roster)
+    except CredentialError as exc:
+        raise CliError(str(exc)) from None
     except ValueError as exc:
         raise CliError(f"mesh: {exc}") from None
 
 
-def _open_mesh(config):
+def _open_mesh(prepared):
     import zenoh
 
     from swarm.exchange.config import zenoh_reason
     from swarm.exchange.mesh import Mesh
 
     try:
-        return Mesh(config)
+        return Mesh(*prepared)
     except zenoh.ZError as exc:
         raise CliError(f"mesh: {zenoh_reason(exc)}") from None
 
@@ -359,11 +400,17 @@ def _file_mode(path: str | None) -> str:
 
 
 def _run_launch(args: argparse.Namespace) -> int:
-    from swarm.launch import RestartPolicy, launch, summary_table
+    from swarm.launch import RestartPolicy, check_keys, launch, summary_table
 
     sections = _sections(args)
     cfg, run = sections["agent"], sections["launch"]
     _check_swarm_id(run.swarm_id)
+    keys = Path(args.keys) if args.keys else None
+    if keys is not None:
+        try:
+            check_keys(keys, run.robots)
+        except FileNotFoundError as exc:
+            raise CliError(f"--keys: {exc}") from None
     if args.resume:
         _check_resume(cfg, Path(run.out), range(run.robots))
     out = _folder(run.out)
@@ -381,7 +428,8 @@ def _run_launch(args: argparse.Namespace) -> int:
     try:
         code, records = launch(run.robots, agent_args, out, run.swarm_id, rerun,
                                echo=not args.quiet,
-                               restart=RestartPolicy(args.restart, args.max_restarts))
+                               restart=RestartPolicy(args.restart, args.max_restarts),
+                               keys=keys)
         print(summary_table(records))
         if rerun:
             print(f"recording saved: {rerun} (watch it with `swarm view {rerun}`)", flush=True)
@@ -569,6 +617,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_map_commands(sub)
     _add_router_command(sub)
+    _add_keys_command(sub)
     _add_agent_commands(sub)
     _add_experiment_command(sub)
     _add_view_command(sub)

@@ -22,6 +22,7 @@ from typing import Any
 
 from swarm.agent.checkpoint import forest_path
 from swarm.exchange.config import local_endpoints
+from swarm.exchange.credentials import ROSTER, provision
 from swarm.files import write_atomic
 
 STOP_GRACE = 10.0       # wall seconds an agent gets to checkpoint after SIGTERM
@@ -48,6 +49,7 @@ class AgentProcess:
     robot: int
     command: list[str]
     log_path: Path
+    listen: str = ""                # its zenoh endpoint (for a rogue peer under test)
     proc: subprocess.Popen | None = None
     reader: threading.Thread | None = None
     last: dict[str, Any] = field(default_factory=dict)
@@ -90,14 +92,20 @@ def launch(
     timeout: float | None = None,
     cancel: threading.Event | None = None,
     restart: RestartPolicy | None = None,
+    keys: Path | None = None,
 ) -> tuple[int, list[dict[str, Any]]]:
     """Run a swarm to the end (or until ``timeout`` wall seconds, or ``cancel`` is set: then its
     agents are stopped and it counts as failed); returns (exit code, the agents' records).
 
     Agents stop, checkpointing, when this process is gone (``--parent-pid``), and report a
     failure's reason on their progress pipe, which is printed even when their log's disk is
-    full."""
+    full. Each robot signs with its key from ``keys`` (a folder of ``roster.json`` and
+    ``robotI.key``, see :mod:`swarm.exchange.credentials`); without, new credentials are made in
+    ``out/keys``."""
     out.mkdir(parents=True, exist_ok=True)
+    if keys is None:
+        keys = provision(out / "keys", [f"robot{i}" for i in range(robots)]).parent
+    check_keys(keys, robots)
     endpoints = local_endpoints(robots)
     agents: list[AgentProcess] = []
     try:
@@ -105,10 +113,11 @@ def launch(
             args = {**agent_args, "swarm_id": swarm_id, "out": str(out),
                     "expect_peers": robots - 1, "listen": endpoints[robot].listen,
                     "connect": ",".join(endpoints[robot].connect),
+                    "key": str(keys / f"robot{robot}.key"), "roster": str(keys / ROSTER),
                     "rerun": str(out / f"robot{robot}.rrd") if rerun else None,
                     "parent_pid": os.getpid()}
             agents.append(AgentProcess(robot, agent_command(robot, args),
-                                       out / f"robot{robot}.log"))
+                                       out / f"robot{robot}.log", endpoints[robot].listen))
             agents[-1].start()
         _write_pids(out, swarm_id, agents)
     except BaseException:              # a full disk, say: no agent is left running unwatched
@@ -130,6 +139,13 @@ def launch(
         merge_recordings([out / f"robot{a.robot}.rrd" for a in agents] + [layout], Path(rerun))
     failed = interrupted or any(r["status"] in ("crashed", "missing") for r in records)
     return (1 if failed else 0), records
+
+
+def check_keys(keys: Path, robots: int) -> None:
+    """Raise FileNotFoundError unless ``keys`` has the roster and robot0..robot(N-1)'s keys."""
+    for name in [ROSTER, *(f"robot{i}.key" for i in range(robots))]:
+        if not (keys / name).is_file():
+            raise FileNotFoundError(f"no {name} in {keys}")
 
 
 def _supervise(agents: list[AgentProcess], out: Path, swarm_id: str, policy: RestartPolicy,
@@ -181,7 +197,8 @@ def _restart(agent: AgentProcess, agents: list[AgentProcess], out: Path) -> None
 def _write_pids(out: Path, swarm_id: str, agents: list[AgentProcess]) -> None:
     write_atomic(out / "launch.json", json.dumps(
         {"swarm_id": swarm_id, "pids": {f"robot{a.robot}": a.proc.pid for a in agents},
-         "restarts": {f"robot{a.robot}": len(a.runs) for a in agents if a.runs}}).encode())
+         "restarts": {f"robot{a.robot}": len(a.runs) for a in agents if a.runs},
+         "listen": {f"robot{a.robot}": a.listen for a in agents}}).encode())
 
 
 def stop(agents: list[AgentProcess]) -> None:

@@ -19,9 +19,11 @@ All six steps of the paper's algorithm, per learned sample (or batch of samples)
    adopted from a robot that never met that ground, or a local one before a peer's arrived, is
    ignorant of it, not evidence against it; then the votes are normalised over classes).
 
-Exchange (:meth:`adopt`): a tree from elsewhere is scored by the same fitness rule on the recent
-samples; if it enters, it brings its own samples and takes each recent sample with chance
-``k / n_trees``, as it would have as a member, so that it also knows this learner's ground.
+Exchange (:meth:`adopt`): a tree from elsewhere is judged on the recent samples only, never on
+what it claims: one that knows a single class is refused, the samples it brings must agree with
+this learner's, and it enters at the fitness rule's score on the classes it knows; it brings its
+own samples and takes each recent sample with chance ``k / n_trees``, as it would have as a
+member, so that it also knows this learner's ground.
 
 Features are named. ``learn_one(x: dict, y)`` takes names from the dict keys (whatever their
 order: the same samples give the same forest); a missing feature is NaN internally and goes right
@@ -602,57 +604,114 @@ class EvolutionaryForest:
         return X[keep].astype(np.float32), y[keep]
 
     def score_tree(self, tree: Tree) -> float | None:
-        """The fitness ``tree`` would have now had it scored the recent samples out-of-bag as a
-        member: the moving average F <- a*F' + (1-a)*F from ``fitness_init`` over those
+        """The fitness ``tree`` would have now had it scored the recent-sample buffer out-of-bag
+        as a member: the moving average F <- a*F' + (1-a)*F from ``fitness_init`` over those
         samples, oldest first, of the classes the tree knows (as its vote counts only there), so
         that a few lucky samples do not rank a newcomer above trees proven on many; None if there
-        are none to judge it on."""
+        are none to judge it on. Whether it gets in at all is judged with every sample counted
+        (:meth:`adopt`)."""
+        verdicts = self._verdicts(tree)
+        return None if verdicts is None else self._known_score(tree, *verdicts)
+
+    def _known_score(self, tree: Tree, correct: np.ndarray, y: np.ndarray) -> float | None:
+        known = np.isin(y, [self._cidx.get(c, -1) for c in tree.classes])
+        return self._moving_average(correct[known]) if known.any() else None
+
+    def _moving_average(self, correct: np.ndarray) -> float:
+        """F after F <- a*F' + (1-a)*F over ``correct`` (oldest first) from ``fitness_init``."""
+        a, m = self.fitness_rate, correct.size
+        weights = a * (1.0 - a) ** np.arange(m - 1, -1, -1)
+        return float(self.fitness_init * (1.0 - a) ** m + weights @ correct)
+
+    def _verdicts(self, tree: Tree) -> tuple[np.ndarray, np.ndarray] | None:
+        """Whether ``tree`` classifies each buffered sample right, and the samples' labels
+        (indices into ``classes_``), oldest first; None with an empty buffer."""
         recent = self._recent
-        if recent.n == 0 or not tree.classes:
-            return None if recent.n == 0 else 0.0
+        if recent.n == 0:
+            return None
+        oldest_first = recent.oldest_first()
+        y = recent.y[: recent.n][oldest_first]
+        if not tree.classes:
+            return np.zeros(y.size, dtype=bool), y
         cols = [self._fidx.get(f, -1) for f in tree.features]
         X = np.full((recent.n, len(cols)), np.nan)
         for j, c in enumerate(cols):
             if c >= 0:
                 X[:, j] = recent.X[: recent.n, c]
-        counts = tree.counts[tree.apply(X)]
+        counts = tree.counts[tree.apply(X[oldest_first])]
         pred = np.where(counts.sum(axis=1) > 0, counts.argmax(axis=1), -1)
         labels = [self._cidx.get(c, -1) for c in tree.classes]
-        mapped = np.array(labels + [-2], dtype=np.int64)[pred]
-        y = recent.y[: recent.n]
-        known = np.isin(y, [i for i, n in zip(labels, tree.counts[0]) if i >= 0 and n > 0])
-        if not known.any():
-            return None
-        oldest_first = recent.oldest_first()
-        correct = (mapped == y)[oldest_first][known[oldest_first]]
-        a, m = self.fitness_rate, correct.size
-        weights = a * (1.0 - a) ** np.arange(m - 1, -1, -1)
-        return float(self.fitness_init * (1.0 - a) ** m + weights @ correct)
+        return np.array(labels + [-2], dtype=np.int64)[pred] == y, y
+
+    @staticmethod
+    def _beats_guessing(correct: np.ndarray, y: np.ndarray) -> bool:
+        """Whether the mean over the classes of ``y`` of the share of each classified right is
+        above 1 / (number of classes): what any constant guess scores."""
+        classes = np.unique(y)
+        recall = np.array([correct[y == c].mean() for c in classes])
+        return bool(recall.mean() > 1.0 / classes.size + 1e-9)
+
+    def _samples_agree(self, tree: Tree, X: Any, y: Any) -> bool:
+        """Whether a tree's samples S_i (looks in its feature order, labels as indices into its
+        classes) agree with what this learner measured: those of a class the buffer holds mostly
+        carry the label of the nearest buffered sample (with several such classes, better than
+        a guess among them). Samples of ground this learner has not met say nothing against
+        it. The samples are claims too, and an adopted tree's samples spread into this
+        learner's own trees by recombination."""
+        cols = [self._fidx.get(f, -1) for f in tree.features]
+        both = [j for j, c in enumerate(cols) if c >= 0]
+        labels = np.array([self._cidx.get(c, -1) for c in tree.classes], dtype=np.int64)
+        said = labels[np.asarray(y, dtype=np.int64)]
+        n = self._recent.n
+        mine_y = self._recent.y[:n]
+        checkable = np.isin(said, mine_y)
+        if not checkable.any():
+            return True
+        if not both:
+            return False
+        mine = np.nan_to_num(self._recent.X[:n][:, [cols[j] for j in both]])
+        theirs = np.nan_to_num(np.asarray(X, dtype=np.float64)[checkable][:, both])
+        distance = (mine**2).sum(axis=1)[None, :] - 2.0 * theirs @ mine.T
+        found = mine_y[np.argmin(distance, axis=1)]
+        said = said[checkable]
+        if np.unique(said).size == 1:
+            return bool((found == said).mean() > 0.5)
+        return self._beats_guessing(found == said, said)
 
     def adopt(
         self,
         tree: Tree | dict,
         origin: str,
-        fitness: float | None = None,
         samples: tuple[Any, Any] | None = None,
     ) -> bool:
         """Let a tree from elsewhere compete; True if it entered the population.
 
-        It is scored on the recent samples (all out-of-bag for it) by the fitness rule
-        (:meth:`score_tree`). With no recent samples it gets ``fitness`` (the sender's claim),
-        capped at the population's median. It replaces the weakest tree if it scores higher.
-        Its reservoir starts with ``samples`` (its S_i as :attr:`Member.samples` gives them;
-        empty if None), and it takes the recent samples as a member would have: each with chance
-        ``k / n_trees``, into its reservoir and its counts. It then lives like any tree: its
-        counts keep updating, and it mutates, recombines and dies by the same rules.
+        It is judged on the recent-sample buffer only (all out-of-bag for it), never on what it
+        claims. A tree that knows one class only ("every cell passable", "every cell a wall")
+        is a constant claim: scored only where it claims to know, it would score perfectly, so
+        it never gets in; one that knows every class of the buffer must tell them apart better
+        than a constant guess (:meth:`_beats_guessing`). Its ``samples``, if it brings any,
+        must agree with this learner's (:meth:`_samples_agree`). It enters at the fitness it
+        would have had where its vote counts (:meth:`score_tree`) if that is above the weakest
+        tree's, replacing it: a peer's tree that knows ground this learner has not met votes
+        there at the weight it earned on the ground they share. With an empty buffer nothing is
+        adopted. Its reservoir starts with ``samples`` (its S_i as :attr:`Member.samples` gives
+        them; empty if None), and it takes the recent samples as a member would have: each with
+        chance ``k / n_trees``, into its reservoir and its counts. It then lives like any tree:
+        its counts keep updating, and it mutates, recombines and dies by the same rules.
         """
         tree = Tree.from_dict(tree) if isinstance(tree, dict) else tree.copy()
-        score = self.score_tree(tree)
-        median = float(np.median(self._fitness))
-        if score is None:
-            score = median if fitness is None else min(float(fitness), median)
+        verdicts = self._verdicts(tree)
+        if verdicts is None or int((tree.counts[0] > 0).sum()) < 2:
+            return False  # no evidence; or a constant claim, whatever its score
+        known = [self._cidx.get(c, -1) for c, n in zip(tree.classes, tree.counts[0]) if n > 0]
+        if np.isin(verdicts[1], known).all() and not self._beats_guessing(*verdicts):
+            return False  # it knows all this learner's ground and cannot tell it apart
+        if samples is not None and len(samples[1]) and not self._samples_agree(tree, *samples):
+            return False
+        score = self._known_score(tree, *verdicts)
         weakest = int(np.argsort(-self._fitness, kind="stable")[-1])
-        if not score > self._fitness[weakest]:
+        if score is None or not score > self._fitness[weakest]:
             return False
         self._add_features(tree.features)
         self._add_classes(tree.classes)

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from swarm.agent import checkpoint
+from swarm.agent.adoption import AdoptionQuota
 from swarm.agent.controller import PathFollower, Recovery
 from swarm.agent.forest import EvolutionaryForest
 from swarm.agent.gossip import Gossip, Lockstep
@@ -124,6 +125,7 @@ class Agent:
         self.planner = PLANNERS[cfg.planner]()
         self._path: list[tuple[int, int]] = []      # the cells of the path being followed
         self._seen_trees: set[str] = set()
+        self._quota = AdoptionQuota(per_share=cfg.share_trees)
         self._pending: list[dict[str, Any]] = []
         self.lockstep = None if self.gossip is None else Lockstep(
             self.gossip, cfg.lag_bound, cfg.clock_period, cfg.peer_wait,
@@ -440,8 +442,12 @@ class Agent:
             return
         self._seen_trees.add(key)
         samples = offer.get("samples")
-        if self.forest.adopt(tree, origin=str(offer.get("origin") or offer.get("sender")),
+        origin = str(offer.get("sender"))  # its signer: the network checked both
+        if not self._quota.allows(origin, t):
+            return
+        if self.forest.adopt(tree, origin=origin,
                              samples=None if samples is None else (samples["x"], samples["y"])):
+            self._quota.spend(origin, t)
             self.record.trees_adopted += 1
             peer["adopted"] += 1
             self.record.adoptions.append((round(t, 3), round(wallclock.time(), 3)))

@@ -29,7 +29,7 @@ def test_trial_across_three_hosts_matches_one_host(testbed, tmp_path):
     records = testbed.records()
     assert sorted(records) == [0, 1]
     for r in records.values():
-        assert r["status"] in ENDED and r["trees_adopted"] > 0, r
+        assert r["status"] in ENDED and r["trees_received"] > 0, r
         assert r["peer_waits"] == 0
 
     started = time.monotonic()
@@ -125,7 +125,7 @@ def test_partition_the_cut_agent_carries_on_and_catches_up(testbed):
 def test_best_bundle_query_after_heal(testbed):
     """A bundle published while a peer is cut off reaches it after the heal by the catch-up query
     (it is never put again)."""
-    testbed.up(agents=2, start="router")
+    testbed.up(agents=2, start="router", extra_ids="a,b")
     cfg = testbed.client_config
     trigger = testbed.state / "publish-now"
     a = testbed.python(1, "meshnode.py", cfg, "lab", "a", "--publish-when", str(trigger))
