@@ -1,16 +1,22 @@
 """Prequential benchmark: EvolutionaryForest beside River's ARF(10) and Hoeffding tree.
 
-Run by hand (river is in the `bench` extra):
+Run by hand (river >= 0.27 is in the `bench` extra):
 
     .venv/bin/python benchmarks/forest_vs_river.py [--sea 20000] [--terrain 20000] [--long 200000]
 
-For every stream it prints test-then-train accuracy, samples per second (predict + learn), the
-throughput as a multiple of ARF(10)'s on the same stream in the same run, and the model's size
-(pickled bytes) after the stream; then early accuracy (prequential over the first 100 and 300
-samples of the terrain stream, mean of 5 terrain seeds: the robot agent learns from only a few
-hundred samples, a few per control tick); then the forest's traced memory at every 50k samples
-of a long SEA stream. Figures depend on the machine and its load: compare the columns of one
-run, not runs.
+It first prints River's version and what loading the forest's compiled kernels cost this
+process (the first run on a machine compiles them). For every stream (Bananas and Phishing
+whole, SEA drift and the terrain stream at 20,000 samples) it prints test-then-train accuracy,
+samples per second of this process's CPU time (predict + learn; on a shared machine the wall
+time of one learner's run depends on what else runs meanwhile), the throughput as a multiple of
+ARF(10)'s on the same stream in the same run (the learners take the stream in turns, 1,024
+samples each, so that they meet the same load), the model's size (pickled bytes) after the
+stream, and whether the forest's targets hold (learn_one at least ARF(10)'s speed,
+learn_many(32) at least 3x, accuracy at or above ARF(10)'s); then early accuracy (prequential
+over the first 100 and 300 samples of the terrain stream, mean of 5 terrain seeds: the robot
+agent learns from only a few hundred samples, a few per control tick); then the forest's traced
+memory at every 50k samples of a long SEA stream. Figures depend on the machine and its load:
+compare the columns of one run, not runs.
 """
 
 from __future__ import annotations
@@ -22,9 +28,11 @@ import time
 import tracemalloc
 
 import numpy as np
+import river
 from river import datasets, forest, tree
 from river.datasets import synth
 
+from swarm.agent import kernels
 from swarm.agent.forest import EvolutionaryForest
 
 
@@ -63,24 +71,33 @@ def terrain(n: int, seed: int = 3):
     ]
 
 
-def run_one(model, data, hits=None):
+CHUNK = 1024  # samples each learner takes in turn (all learners see the machine's same load)
+
+
+def arrays(data):
+    """A stream as (X, y) arrays, columns in the first sample's key order."""
+    keys = list(data[0][0])
+    X = np.array([[x.get(k, 0.0) for k in keys] for x, _ in data], dtype=float)
+    return X, np.array([v for _, v in data])
+
+
+def run_one(model, data, X, y, hits=None):
+    """Test then train on each (x, y) of ``data``: (correct predictions, CPU seconds)."""
     ok = 0
-    t0 = time.perf_counter()
-    for x, y in data:
-        hit = model.predict_one(x) == y
+    t0 = time.process_time()
+    for x, label in data:
+        hit = model.predict_one(x) == label
         ok += hit
         if hits is not None:
             hits.append(bool(hit))
-        model.learn_one(x, y)
-    return ok / len(data), len(data) / (time.perf_counter() - t0)
+        model.learn_one(x, label)
+    return ok, time.process_time() - t0
 
 
-def run_batch(model, data, batch=32, hits=None):
-    keys = list(data[0][0])
-    X = np.array([[x.get(k, 0.0) for k in keys] for x, _ in data], dtype=float)
-    y = np.array([v for _, v in data])
+def run_batch(model, data, X, y, hits=None, batch=32):
+    """Test then train on batches of ``batch`` rows of (X, y): (correct, CPU seconds)."""
     ok = 0
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for s in range(0, len(X), batch):
         pred = model.predict_many(X[s : s + batch])
         hit = pred == y[s : s + batch] if pred[0] is not None else np.zeros(len(pred), bool)
@@ -88,7 +105,7 @@ def run_batch(model, data, batch=32, hits=None):
         if hits is not None:
             hits.extend(hit.tolist())
         model.learn_many(X[s : s + batch], y[s : s + batch])
-    return ok / len(X), len(X) / (time.perf_counter() - t0)
+    return ok, time.process_time() - t0
 
 
 def early_accuracy(n_seeds: int = 5, marks=(100, 300)) -> None:
@@ -97,7 +114,7 @@ def early_accuracy(n_seeds: int = 5, marks=(100, 300)) -> None:
         "EF learn_one": (lambda: EvolutionaryForest(seed=0), run_one),
         "EF learn_many(4)": (
             lambda: EvolutionaryForest(seed=0),
-            lambda m, d, hits: run_batch(m, d, 4, hits),
+            lambda m, d, X, y, hits: run_batch(m, d, X, y, hits, batch=4),
         ),
         "EF learn_many(32)": (lambda: EvolutionaryForest(seed=0), run_batch),
         "ARF(10)": (lambda: forest.ARFClassifier(n_models=10, seed=0), run_one),
@@ -112,7 +129,8 @@ def early_accuracy(n_seeds: int = 5, marks=(100, 300)) -> None:
         accs = np.zeros(len(marks))
         for seed in range(n_seeds):
             hits: list[bool] = []
-            run(make(), terrain(max(marks), seed=100 + seed), hits=hits)
+            data = terrain(max(marks), seed=100 + seed)
+            run(make(), data, *arrays(data), hits=hits)
             accs += [np.mean(hits[:k]) for k in marks]
         print(f"| {lname} | " + " | ".join(f"{a / n_seeds:.3f}" for a in accs) + " |", flush=True)
 
@@ -124,6 +142,9 @@ def main() -> None:
     ap.add_argument("--long", type=int, default=200_000)
     ap.add_argument("--streams", action=argparse.BooleanOptionalAction, default=True)
     args = ap.parse_args()
+    loaded = kernels.warm()
+    print(f"River {river.__version__}; the forest's kernels compiled or loaded in {loaded:.1f} s "
+          f"(numba keeps them: later processes only load them)", flush=True)
     if args.streams:
         compare(args)
     if args.long:
@@ -151,9 +172,18 @@ def compare(args) -> None:
     }
     rows = []
     for sname, data in streams.items():
-        for lname, (make, run) in learners.items():
-            model = make()
-            acc, sps = run(model, data)
+        X, y = arrays(data)
+        models = {lname: make() for lname, (make, _) in learners.items()}
+        ok = dict.fromkeys(learners, 0)
+        cpu = dict.fromkeys(learners, 0.0)
+        for s in range(0, len(data), CHUNK):  # the learners take the stream in turns
+            for lname, (_, run) in learners.items():
+                hits, seconds = run(models[lname], data[s : s + CHUNK], X[s : s + CHUNK],
+                                    y[s : s + CHUNK])
+                ok[lname] += hits
+                cpu[lname] += seconds
+        for lname, model in models.items():
+            acc, sps = ok[lname] / len(data), len(data) / cpu[lname]
             size = len(pickle.dumps(model)) / 1024
             rows.append((sname, lname, acc, sps, size))
             print(
@@ -161,14 +191,35 @@ def compare(args) -> None:
             )
 
     print()
-    print("| stream | learner | prequential accuracy | samples/s | x ARF(10) | model size (KB) |")
+    print("| stream | learner | prequential accuracy | samples/CPU s | x ARF(10) "
+          "| model size (KB) |")
     print("|---|---|---:|---:|---:|---:|")
     arf = {sname: sps for sname, lname, _, sps, _ in rows if lname == "ARF(10)"}
     for sname, lname, acc, sps, size in rows:
         ratio = sps / arf[sname]
         print(f"| {sname} | {lname} | {acc:.4f} | {sps:,.0f} | {ratio:.2f} | {size:,.0f} |")
-
+    targets(rows)
     early_accuracy()
+
+
+def targets(rows) -> None:
+    """Per stream: EF learn_one at least as fast as ARF(10), learn_many(32) at least 3x, each at
+    or above ARF(10)'s accuracy."""
+    got = {(sname, lname): (acc, sps) for sname, lname, acc, sps, _ in rows}
+    print()
+    print(f"Targets against ARF(10) of River {river.__version__}, same run")
+    print("| stream | learn_one speed >= 1x | learn_many(32) speed >= 3x | accuracy >= ARF(10) |")
+    print("|---|---|---|---|")
+    for sname in dict.fromkeys(s for s, _ in got):
+        acc_arf, sps_arf = got[(sname, "ARF(10)")]
+        (acc_one, sps_one), (acc_many, sps_many) = (got[(sname, f"EF {m}")]
+                                                    for m in ("learn_one", "learn_many(32)"))
+        one = sps_one / sps_arf
+        many = sps_many / sps_arf
+        acc_ok = acc_one >= acc_arf and acc_many >= acc_arf
+        print(f"| {sname} | {one:.2f}x {'yes' if one >= 1 else 'NO'} | "
+              f"{many:.2f}x {'yes' if many >= 3 else 'NO'} | {acc_one:.4f} / {acc_many:.4f} vs "
+              f"{acc_arf:.4f} {'yes' if acc_ok else 'NO'} |")
 
 
 def long_memory(n: int) -> None:

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from swarm.agent.checkpoint import forest_path
+from swarm.agent.kernels import warm
 from swarm.exchange.config import local_endpoints
 from swarm.exchange.credentials import ROSTER, provision
 from swarm.files import write_atomic
@@ -106,6 +107,10 @@ def launch(
     if keys is None:
         keys = provision(out / "keys", [f"robot{i}" for i in range(robots)]).parent
     check_keys(keys, robots)
+    ready = warm()  # compiled once here (the first run on a machine), not by every agent
+    if echo and ready > 5.0:
+        print(f"the learner's kernels compiled in {ready:.0f} s (once on this machine)",
+              file=sys.stderr, flush=True)
     endpoints = local_endpoints(robots)
     agents: list[AgentProcess] = []
     try:

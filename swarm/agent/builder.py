@@ -18,7 +18,11 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TreeBuilder", "entropy", "information_gain", "node_gains", "split_search"]
+from swarm.agent.kernels import fit, grow_full, search_groups
+from swarm.agent.packed import PackedForest
+
+__all__ = ["TreeBuilder", "entropy", "information_gain", "log2_table", "node_gains",
+           "split_search", "xlogx_table"]
 
 Split = tuple[float, int, float, np.ndarray, np.ndarray]
 """(weighted gain, feature column, threshold, left class counts, right class counts)"""
@@ -48,13 +52,30 @@ def _xlogx(x: np.ndarray) -> np.ndarray:
     return x * np.log2(np.maximum(x, 1.0))
 
 
-def _class_sum(table: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """``table[counts].sum(axis=-1)`` for a few classes: the same additions in the same order,
-    without numpy's slow reduction over a short last axis."""
-    total = table[counts[..., 0]]
-    for c in range(1, counts.shape[-1]):
-        total = total + table[counts[..., c]]
-    return total
+_TABLE = _xlogx(np.arange(1025, dtype=np.float64))
+
+
+def xlogx_table(n: int) -> np.ndarray:
+    """``xlogx`` of the integers 0 to at least ``n - 1``, computed by numpy (the kernels look
+    it up rather than take the C library's logarithm, which differs from numpy's in the last
+    bit on some machines)."""
+    global _TABLE
+    if _TABLE.size < n:
+        _TABLE = _xlogx(np.arange(max(n, 2 * _TABLE.size), dtype=np.float64))
+    return _TABLE
+
+
+with np.errstate(divide="ignore"):
+    _LOG2 = np.log2(np.arange(1025, dtype=np.float64))
+
+
+def log2_table(n: int) -> np.ndarray:
+    """numpy's ``log2`` of the integers 0 to at least ``n - 1`` (-inf at 0)."""
+    global _LOG2
+    if _LOG2.size < n:
+        with np.errstate(divide="ignore"):
+            _LOG2 = np.log2(np.arange(max(n, 2 * _LOG2.size), dtype=np.float64))
+    return _LOG2
 
 
 def split_search(
@@ -65,8 +86,8 @@ def split_search(
     Returns arrays (group id, gain * |S_group|, column, threshold, left counts, right counts),
     one entry per group that has a valid split: highest gain, then lowest column, then lowest
     threshold. A split puts at least ``min_samples_leaf`` rows on each side and falls between
-    two distinct finite values (NaN goes right); an all-NaN column never splits. One
-    vectorized pass over the (position x column) grid, a few dozen numpy calls in all.
+    two distinct finite values (NaN goes right); an all-NaN column never splits. One compiled
+    pass per group (:func:`swarm.agent.kernels.best_split`).
     """
     m = V.shape[0]
     if m < 2 or V.shape[1] == 0:
@@ -74,50 +95,14 @@ def split_search(
     first = np.ones(m, dtype=bool)
     first[1:] = group[1:] != group[:-1]
     starts = np.flatnonzero(first)
-    gpos = np.cumsum(first) - 1
     ends = np.append(starts[1:], m)
-    # every column sorted by (group, value), NaN last within its group (lexsort is stable; on
-    # the groups' ranks in the smallest integer type it is faster than on the group ids)
-    rank = gpos.astype(np.min_scalar_type(starts.size))
-    order = np.lexsort((V, np.broadcast_to(rank[:, None], V.shape)), axis=0)
-    vs = np.take_along_axis(V, order, axis=0)
-    cum = np.cumsum(y[order][..., None] == np.arange(n_cls), axis=0)  # (m, f, C)
-    base = np.zeros((starts.size,) + cum.shape[1:], dtype=cum.dtype)
-    base[1:] = cum[starts[1:] - 1]
-    total = cum[ends - 1] - base  # (groups, f, C): the same in every column
-    left = cum - base[gpos]  # a split after position p: the group's positions up to p go left
-    right = total[gpos] - left
-    nl = np.arange(1, m + 1) - starts[gpos]
-    nr = (ends - starts)[gpos] - nl
-    # n H(S) = xlogx(n) - sum xlogx(counts), from a table of xlogx of integers
-    table = _xlogx(np.arange(m + 1, dtype=np.float64))
-    parent = table[ends - starts] - _class_sum(table, total[:, 0])
-    w = _class_sum(table, left) + _class_sum(table, right)  # (m, f)
-    w += (parent[gpos] - table[nl] - table[nr])[:, None]
-    msl = max(min_samples_leaf, 1)
-    ok = (nl >= msl) & (nr >= msl)
-    cur, nxt = vs[:-1], vs[1:]
-    valid = np.zeros(vs.shape, dtype=bool)
-    valid[:-1] = ok[:-1, None] & ~np.isnan(cur) & ((cur < nxt) | np.isnan(nxt))
-    w = np.where(valid, np.maximum(w, 0.0), -np.inf)  # gain * |S_group|
-    gmax = np.maximum.reduceat(w, starts, axis=0)  # (groups, f)
-    bf = gmax.argmax(axis=1)  # first maximum: lowest column
-    top = gmax[np.arange(starts.size), bf]
-    hit = np.flatnonzero(w[np.arange(m), bf[gpos]] == top[gpos])
-    head = np.ones(hit.size, dtype=bool)
-    head[1:] = gpos[hit[1:]] != gpos[hit[:-1]]
-    bp = hit[head]  # first hit of each group: lowest position
-    bp = bp[np.isfinite(top[gpos[bp]])]
-    if not bp.size:
+    gain, col, thr, lc, rc = search_groups(
+        np.ascontiguousarray(V.T, dtype=np.float64), np.ascontiguousarray(y, dtype=np.int64),
+        starts, ends, int(n_cls), int(min_samples_leaf), xlogx_table(m + 1))
+    hit = np.flatnonzero(col >= 0)
+    if not hit.size:
         return None
-    bg = gpos[bp]
-    bf = bf[bg]
-    lo_v, hi_v = vs[bp, bf], vs[bp + 1, bf]
-    mid = (lo_v + hi_v) / 2.0
-    thr = np.where(np.isnan(hi_v), lo_v, np.where(mid < hi_v, mid, lo_v))
-    lc = left[bp, bf].astype(np.float64)
-    rc = right[bp, bf].astype(np.float64)
-    return group[starts[bg]], top[bg], bf, thr, lc, rc
+    return group[starts[hit]], gain[hit], col[hit], thr[hit], lc[hit], rc[hit]
 
 
 class TreeBuilder:
@@ -178,54 +163,34 @@ class TreeBuilder:
             out[k] = (g, jj, tt, lc[q], rc[q])
         return out
 
+    @property
+    def depth_limit(self) -> int:
+        return (1 << 62) if self.max_depth is None else int(self.max_depth)
+
     def grow(self, tree: Any, X: np.ndarray, yi: np.ndarray) -> bool:
         """Split the leaf whose best split has the highest weighted gain on (X, yi); False when
         no split gains."""
         if X.shape[0] < 2 or X.shape[1] == 0 or not tree.classes:
             return False
-        leaf_of = tree.apply(X)
-        leaves = tree.leaves()
-        if self.max_depth is not None:
-            leaves = leaves[tree.node_depth[leaves] < self.max_depth]
-        return self._split_best(tree, self.best_splits(tree, X, yi, leaf_of, leaves))
-
-    def _split_best(self, tree: Any, best: dict[int, Split]) -> bool:
-        if not best:
-            return False
-        leaf = min(best, key=lambda k: (-best[k][0], k))
-        w, j, thr, lc, rc = best[leaf]
-        if w <= self.min_gain or w <= 1e-12:
-            return False
-        tree.split(leaf, j, thr, lc, rc)
-        return True
+        pack = _one_tree_pack(tree, X.shape[0])
+        X, yi = np.ascontiguousarray(X, np.float64), np.ascontiguousarray(yi, np.int64)
+        grown = grow_full(pack.nodes, pack.thr, pack.counts, pack.meta, pack.tcols, pack.tcls, 0,
+                          X, yi, self.depth_limit, self.min_samples_leaf, float(self.min_gain),
+                          xlogx_table(X.shape[0] + 1))
+        tree.become(pack.tree(0))
+        return grown
 
     def fit(
         self, tree: Any, X: np.ndarray, yi: np.ndarray, max_nodes: int | None = None
     ) -> None:
         """Reset ``tree`` to a root counting (X, yi) and grow it best-first (caching each leaf's
         best split) until no split gains or it would exceed ``max_nodes``."""
-        n_cls = len(tree.classes)
-        tree.reset(np.bincount(yi, minlength=n_cls)[:n_cls] if yi.size else 0.0)
-        if X.shape[0] < 2 or X.shape[1] == 0:
-            return
-        leaf_of = np.zeros(X.shape[0], dtype=np.int64)
-        best = self.best_splits(tree, X, yi, leaf_of, np.array([0]))
-        depth = tree.node_depth
-        while max_nodes is None or tree.n_nodes + 2 <= max_nodes:
-            if self.max_depth is not None:
-                best = {k: v for k, v in best.items() if depth[k] < self.max_depth}
-            if not best:
-                break
-            leaf = min(best, key=lambda k: (-best[k][0], k))
-            if not self._split_best(tree, {leaf: best[leaf]}):
-                break
-            del best[leaf]
-            depth = tree.node_depth
-            f, t = tree.feature[leaf], tree.threshold[leaf]
-            kids = np.array([tree.left[leaf], tree.right[leaf]])
-            rows = np.flatnonzero(leaf_of == leaf)
-            leaf_of[rows] = np.where(X[rows, f] <= t, kids[0], kids[1])
-            best.update(self.best_splits(tree, X, yi, leaf_of, kids))
+        pack = _one_tree_pack(tree, X.shape[0])
+        X, yi = np.ascontiguousarray(X, np.float64), np.ascontiguousarray(yi, np.int64)
+        fit(pack.nodes, pack.thr, pack.counts, pack.meta, pack.tcols, pack.tcls, 0, X, yi,
+            -1 if max_nodes is None else int(max_nodes), self.depth_limit,
+            self.min_samples_leaf, float(self.min_gain), xlogx_table(X.shape[0] + 1))
+        tree.become(pack.tree(0))
 
     def prune(self, tree: Any) -> tuple[int, int, int] | None:
         """Collapse the internal node of least weighted gain whose children are both leaves
@@ -256,3 +221,12 @@ def node_gains(tree: Any) -> np.ndarray:
     root = max(float(counts[0].sum()), 1.0)
     gains[nodes] = information_gain(parent, lc, rc) * parent.sum(axis=1) / root
     return gains
+
+
+def _one_tree_pack(tree: Any, n_rows: int) -> PackedForest:
+    """``tree`` alone in a pack (its columns and classes its own), with room to grow on
+    ``n_rows`` rows, for the kernels that grow it."""
+    n_cls = len(tree.classes)
+    pack = PackedForest(1, 1, n_cls, seg=max(tree.capacity, tree.size + 2, 4 * n_rows + 8))
+    pack.load(0, tree, np.arange(len(tree.features)), np.arange(n_cls))
+    return pack

@@ -53,17 +53,19 @@ from typing import Any
 
 import numpy as np
 
-from swarm.agent.builder import TreeBuilder
+from swarm.agent import kernels as K
+from swarm.agent.builder import TreeBuilder, log2_table, xlogx_table
 from swarm.agent.inputs import check_label, check_matrix, encode_labels
-from swarm.agent.packed import PY_WALK, PackedForest
+from swarm.agent.packed import PackedForest
 from swarm.agent.params import FOREST_PARAMS, check_params
 from swarm.agent.reservoir import RecentSamples, Reservoirs
-from swarm.agent.splitcache import SplitCache, TreeSlot
+from swarm.agent.splitcache import SplitCache
 from swarm.agent.tree import Tree
 
 __all__ = ["EvolutionaryForest", "Member"]
 
 _CHUNK = 64  # rows of a batch learned together (OOB scores use the trees as of its start)
+_NO_DRAWS = np.zeros(0, dtype=np.int64)
 
 
 @dataclass
@@ -180,20 +182,38 @@ class EvolutionaryForest:
         self._fidx: dict[str, int] = {}
         self._classes: list[Any] = []
         self._cidx: dict[Any, int] = {}
-        self._trees = [Tree([], []) for _ in range(P)]
         self._fitness = np.full(P, float(self.fitness_init))
         self._origin = ["self"] * P
         self._age = np.zeros(P, dtype=np.int64)
         self._since_mut = np.zeros(P, dtype=np.int64)
         self._n_seen = 0
-        self._tcols: list[np.ndarray] = [np.zeros(0, np.int64) for _ in range(P)]
-        self._tcls: list[np.ndarray] = [np.zeros(0, np.int64) for _ in range(P)]
-        self._lcls = np.zeros((P, 0), dtype=np.int64)  # class c's column in tree i (-1: none)
+        self._row_cols: tuple = ((), -1, None, None, None)  # a dict's keys, their columns
         self._res = Reservoirs(P, self.reservoir_size, self._rng)
         self._recent = RecentSamples(self.buffer_size)
         self._pack = PackedForest(P, max(self.max_nodes, 1) + 2, 0)
         self._builder = TreeBuilder(self.max_depth, self.min_samples_leaf, 0.0)
-        self._cache = SplitCache(P, self._res, self._builder)
+        self._cache = SplitCache(self._pack, self._res, self._builder)
+        self._powtab = (1.0 - self.fitness_rate) ** np.arange(_CHUNK + 1)  # numpy's powers
+
+    @property
+    def _trees(self) -> list[Tree]:
+        """The members' trees (copies made from the pack, where they live)."""
+        return [self._pack.tree(i) for i in range(self.n_trees)]
+
+    @property
+    def _tcols(self) -> list[np.ndarray]:
+        """Each tree's feature columns (global indices, in its order)."""
+        return [self._pack.cols(i) for i in range(self.n_trees)]
+
+    @property
+    def _tcls(self) -> list[np.ndarray]:
+        """Each tree's classes (global indices, in its order)."""
+        return [self._pack.tree_classes(i) for i in range(self.n_trees)]
+
+    @property
+    def _lcls(self) -> np.ndarray:
+        """(n_trees, n_classes): class c's column in tree i (-1: the tree lacks it)."""
+        return self._pack.lcls
 
     # ------------------------------------------------------------ parameters
     @classmethod
@@ -231,11 +251,10 @@ class EvolutionaryForest:
             self._fidx[name] = len(self._features)
             self._features.append(name)
             take = self._rng.random(self.n_trees) < self.feature_fraction
-            for i, tree in enumerate(self._trees):
-                if take[i] or not tree.features:
-                    tree.add_feature(name)
-                    self._tcols[i] = np.append(self._tcols[i], self._fidx[name])
-                    self._cache.invalidate(i, tree)
+            for i, features in enumerate(self._pack.features):
+                if take[i] or not features:
+                    self._pack.add_feature(i, name, self._fidx[name])
+                    self._cache.invalidate(i)
         self._res.add_features(len(new))
         self._recent.add_features(len(new))
 
@@ -246,15 +265,13 @@ class EvolutionaryForest:
             self._classes.append(c)
         if new:
             self._pack.add_classes(len(new))
-            pad = np.full((self.n_trees, len(new)), -1, dtype=np.int64)
-            self._lcls = np.concatenate([self._lcls, pad], 1)
+            self._cache.resize(self._pack)
 
     def _give_classes(self, i: int, classes: set[int]) -> None:
         """Tree i learns of the forest's ``classes`` (indices) it lacked; its cached splits go."""
         for c in sorted(classes):
-            self._lcls[i, c] = self._trees[i].add_class(self._classes[c])
-            self._tcls[i] = np.append(self._tcls[i], c)
-        self._cache.invalidate(i, self._trees[i])
+            self._pack.add_class(i, self._classes[c], c)
+        self._cache.invalidate(i)
 
     def _encode_y(self, y: Any, n: int) -> np.ndarray:
         if isinstance(y, np.ndarray) and y.ndim != 1:
@@ -293,42 +310,44 @@ class EvolutionaryForest:
     def _dict_row(self, x: dict, learn: bool) -> np.ndarray:
         if not isinstance(x, dict):
             raise ValueError(f"x must be a dict of feature name -> number, got {type(x).__name__}")
-        names = [str(k) for k in x]
         try:
-            values = [float(v) for v in x.values()]
+            values = np.fromiter(x.values(), np.float64, len(x))
         except (TypeError, ValueError) as exc:
             raise ValueError(f"feature values must be numbers: {exc}") from None
-        if not all(map(math.isfinite, values)):
+        if not math.isfinite(values.sum()) and not np.isfinite(values).all():
             raise ValueError("features must be finite (found NaN or infinity)")
-        if learn:  # a dict's key order means nothing: new names are taken in sorted order
-            self._add_features(sorted(names))
-        row = [math.nan] * len(self._features)
-        fidx = self._fidx
-        for name, v in zip(names, values, strict=True):
-            c = fidx.get(name)
-            if c is not None:
-                row[c] = v
-        return np.array([row], dtype=np.float64).reshape(1, len(row))
+        if learn and not x.keys() <= self._fidx.keys():  # a dict's key order means nothing:
+            self._add_features(sorted(str(k) for k in x))  # new names in sorted order
+        keys, G = tuple(x), len(self._features)
+        if self._row_cols[:2] != (keys, G):  # the columns of these keys, kept for the next row
+            self._row_cols = (keys, G, *_key_columns(keys, self._fidx, G))
+        _, _, order, cols, known = self._row_cols
+        if order is not None:  # every feature, once: the values reordered
+            return values[order].reshape(1, G)
+        row = np.full((1, G), np.nan)
+        row[0, cols] = values[known]
+        return row
 
     # ------------------------------------------------------------- the pack
     def _refresh(self, i: int) -> None:
-        """Copy tree i into the packed inference (a bigger pack if it no longer fits)."""
-        tree = self._trees[i]
-        if self._pack.make_room(tree):
-            self._pack.load(i, tree, self._tcols[i], self._tcls[i])
-        else:
-            self._rebuild_pack(max(tree.size, self._pack.seg * 2))
+        """Tree i, changed, as the former packed copy took it (compacted if it outgrew it)."""
+        self._pack.refresh(i, self.max_nodes)
 
-    def _rebuild_pack(self, seg: int | None = None) -> None:
-        seg = max(seg or 0, max(t.size for t in self._trees), self.max_nodes + 2)
-        self._pack = PackedForest(self.n_trees, seg, len(self._classes))
-        for i in range(self.n_trees):
-            self._refresh(i)
-
-    def _slot(self, i: int) -> TreeSlot:
-        tcls = self._tcls[i]
-        return TreeSlot(i, self._trees[i], self._tcols[i], tcls, self._lcls[i],
-                        tcls.size == len(self._classes))
+    def _rebuild_pack(self, trees: list[Tree], vseg: int | None = None, seg: int = 0) -> None:
+        """A new pack holding ``trees`` (with this forest's columns of their features and
+        classes) and room for each to grow; ``vseg``: the former packed copy's segment size
+        (by default the largest tree, or ``max_nodes + 2``)."""
+        if vseg is None:
+            vseg = max(max(t.size for t in trees), self.max_nodes + 2)
+        need = max(max(t._feature.shape[0], 4 * t.n_nodes + 4) for t in trees)
+        pack = PackedForest(self.n_trees, vseg, len(self._classes), seg=max(seg, need))
+        for i, tree in enumerate(trees):
+            cols = np.array([self._fidx[f] for f in tree.features], dtype=np.int64)
+            tcls = np.array([self._cidx[c] for c in tree.classes], dtype=np.int64)
+            pack.load(i, tree, cols, tcls)
+        pack.meta[:, K.VERSION] = self._pack.meta[:, K.VERSION]
+        self._pack = pack
+        self._cache.resize(pack)
 
     # ------------------------------------------------------------- learning
     def learn_one(self, x: dict, y: Any) -> EvolutionaryForest:
@@ -351,90 +370,44 @@ class EvolutionaryForest:
     def _learn(self, Xg: np.ndarray, yi: np.ndarray) -> None:
         """Steps 2 to 5 for a batch. The out-of-bag scores (3) of a batch are those of the trees
         as the batch found them, so they are read before its samples are stored (2)."""
-        inbag = self._choose_trees(Xg.shape[0])
-        node, paths = self._walk_learning(Xg, inbag)
-        self._score_out_of_bag(node, inbag, yi)
-        self._augment(Xg, yi, inbag, node, paths)
+        pk, res, n, rng = self._pack, self._res, yi.size, self._rng
+        rand = rng.random((n, self.n_trees))  # 2. each sample goes to the k smallest
+        full = res.n.min() == res.size  # then each of the n * k in-bag samples evicts one
+        draws = rng.integers(0, res.size, size=n * self.k) if full else None
+        inbag, leaf, missing, n_draws = K.route(
+            Xg, yi, rand, self.k, pk.nodes, pk.thr, pk.tcols, pk.counts, pk.lcls, self._fitness,
+            self.fitness_rate, self._powtab, res.n, res.size)  # 3. the out-of-bag scores
+        if missing:
+            self._give_missing(inbag, yi)
+        if draws is None:
+            draws = rng.integers(0, res.size, size=n_draws) if n_draws else _NO_DRAWS
         before = self._n_seen
-        self._n_seen += yi.size
-        self._mutate_due(inbag)
+        self._n_seen += n
+        recent = self._recent
+        numpy_prunes, due, steps, pruned = K.learn(
+            self._cache.state(), inbag, leaf, Xg, yi, draws, self._since_mut, self._age,
+            recent.ring, recent.X, recent.y, self._fitness, self.mutation_period,
+            self.max_nodes, log2_table(2 * self._n_seen + 2), pk.vseg)  # 2 and 5
+        if numpy_prunes.any():
+            self._mutate_after_numpy_prunes(numpy_prunes, due, steps, pruned)
         period = self.recombination_period
         for _ in range(self._n_seen // period - before // period):
             self._recombine()
 
-    def _choose_trees(self, n: int) -> np.ndarray:
-        """2. Each sample goes to ``k`` random trees: the (n, n_trees) in-bag mask."""
-        inbag = np.zeros((n, self.n_trees), dtype=bool)
-        picks = np.argpartition(self._rng.random((n, self.n_trees)), self.k - 1, axis=1)
-        inbag[np.arange(n)[:, None], picks[:, : self.k]] = True
-        return inbag
-
-    def _walk_learning(self, Xg: np.ndarray, inbag: np.ndarray):
-        """Every tree's leaf for each sample, and the in-bag samples' paths (few samples: as
-        (tree, row, tree-local nodes) lists; else as packed nodes level by level)."""
-        if Xg.shape[0] * self.n_trees <= PY_WALK:
-            return self._pack.walk_few(Xg, range(self.n_trees), inbag)
-        return self._pack.walk_paths(Xg, np.arange(self.n_trees))
-
-    def _score_out_of_bag(self, node: np.ndarray, inbag: np.ndarray, yi: np.ndarray) -> None:
-        """3. F <- a F' + (1 - a) F for each out-of-bag sample, in order."""
-        a = self.fitness_rate
-        leaf_counts = self._pack.counts[node]  # (n, P, C)
-        pred = np.where(leaf_counts.sum(axis=2) > 0, leaf_counts.argmax(axis=2), -1)
-        correct = pred == yi[:, None]
-        oob = ~inbag
-        if yi.size == 1:  # the same arithmetic as below, with fewer calls
-            self._fitness = np.where(
-                oob[0], (1.0 - a) * self._fitness + a * correct[0], self._fitness
-            )
-        else:
-            after = np.cumsum(oob[::-1], axis=0)[::-1] - oob
-            decay = (1.0 - a) ** oob.sum(axis=0)
-            gain = (oob & correct) * (a * (1.0 - a) ** after)
-            self._fitness = decay * self._fitness + gain.sum(axis=0)
-
-    def _augment(self, Xg, yi, inbag, node, paths) -> None:
-        """2. The samples go into their trees' reservoirs and are counted along their paths."""
-        n = yi.size
+    def _give_missing(self, inbag: np.ndarray, yi: np.ndarray) -> None:
+        """In-bag trees learn of the classes of their samples that they lacked."""
         missing = inbag & (self._lcls[:, yi].T < 0)  # (n, P): a class new to an in-bag tree
-        if missing.any():
-            for i in np.flatnonzero(missing.any(axis=0)):
-                self._give_classes(int(i), set(yi[missing[:, i]].tolist()))
-        trees, rows = np.nonzero(inbag.T)  # (tree, row) pairs grouped by tree
-        self._store(rows, trees, Xg, yi, node[rows, trees] - self._pack.off[trees])
-        if n * self.n_trees <= PY_WALK:  # paths as _walk_learning gave them
-            self._count_paths(paths, yi)
-        else:
-            self._count(paths, inbag, yi)
-        self._age += n
-        self._since_mut += inbag.sum(axis=0)
-        self._recent.remember(Xg, yi)
+        for i in np.flatnonzero(missing.any(axis=0)):
+            self._give_classes(int(i), set(yi[missing[:, i]].tolist()))
 
     def _store(self, rows, trees, Xg: np.ndarray, yi: np.ndarray, leaves: np.ndarray) -> None:
         self._cache.mark(self._res.store(rows, trees, Xg, yi, leaves))
 
-    def _count_paths(self, paths: list[tuple[int, int, list[int]]], yi: np.ndarray) -> None:
-        """Count a few samples along their recorded paths (tree-local nodes) in tree and pack."""
-        pk = self._pack
-        y = yi.tolist()
-        C = pk.counts.shape[1]
-        offs = pk.off.tolist()
-        lcls = self._lcls.tolist()
-        keys: list[int] = []
-        for i, r, path in paths:
-            c = y[r]
-            counts, col = self._trees[i].counts, lcls[i][c]
-            for nd in path:  # a few nodes: cheaper one by one than by a fancy index
-                counts[nd, col] += 1.0
-            base = offs[i] * C + c
-            keys += [base + nd * C for nd in path]
-        np.add.at(pk.counts.reshape(-1), keys, 1.0)
-
     def _count(
         self, path: list[np.ndarray], inbag: np.ndarray, yi: np.ndarray, trees=None
     ) -> None:
-        """Count the in-bag samples along their walked (packed) paths in pack and tree; the
-        paths' columns are ``trees`` (all trees if None)."""
+        """Count the in-bag samples along their walked (packed) paths; the paths' columns are
+        ``trees`` (all trees if None; packed node ids name their trees)."""
         pk = self._pack
         C = len(self._classes)
         steps = np.stack(path)  # (D+1, n, len(trees))
@@ -444,62 +417,20 @@ class EvolutionaryForest:
         keys = steps[moved] * C + np.broadcast_to(yi[None, :, None], steps.shape)[moved]
         delta = np.bincount(keys, minlength=pk.counts.size).reshape(pk.counts.shape)
         pk.counts += delta
-        trees = np.arange(self.n_trees) if trees is None else np.asarray(trees)
-        for i in trees[inbag.any(axis=0)]:
-            o, tree = int(pk.off[i]), self._trees[i]
-            tree.counts[:] += delta[o : o + tree.size][:, self._tcls[i]]
 
     def _budget(self, fitness: float) -> int:
         """A tree's node budget: ``max_nodes * F``, odd (a binary tree has an odd node count)."""
         b = max(1, int(self.max_nodes * max(fitness, 0.0)))
         return b if b % 2 else b - 1
 
-    def _mutate_due(self, inbag: np.ndarray) -> None:
-        """5. Directed mutation of every tree that received ``mutation_period`` samples since its
-        last, in rounds: each round searches the changed leaves of every tree still growing at
-        once (trees mutate independently, so the order does not matter)."""
-        due = np.flatnonzero(self._since_mut >= self.mutation_period).tolist()
-        steps = {i: int(self._since_mut[i] // self.mutation_period) for i in due}
-        self._since_mut[due] %= self.mutation_period
-        changed = set()
-        while due:
-            if len(due) > 1:
-                self._prefetch(due)
-            again = []
-            for i in due:
-                if self._mutate(i):
-                    changed.add(i)
-                    steps[i] -= 1
-                    if steps[i]:
-                        again.append(i)
-            due = again
-        for i in sorted(changed):
-            self._refresh(i)
-
-    def _may_grow(self, i: int) -> bool:
-        """Under budget by a split's worth of slack (so that a budget jittering with fitness does
-        not make a tree grow and prune in turn), with samples for a split."""
-        return (self._trees[i].n_nodes + 4 <= self._budget(float(self._fitness[i]))
-                and self._res.n[i] >= 2 * self.min_samples_leaf)
-
-    def _mutate(self, i: int) -> bool:
-        """Grow by the best leaf split under budget, prune least-gain nodes over it."""
-        tree = self._trees[i]
-        budget = self._budget(float(self._fitness[i]))
-        if tree.n_nodes > budget:
-            self._cache.prune(self._slot(i), budget)
-            return True
-        if self._may_grow(i):
-            return self._cache.grow(self._slot(i))
-        return False
-
-    def _prefetch(self, due: list[int]) -> None:
-        """The split cache's one vectorized search for the trees of ``due`` about to grow."""
-        slots = [self._slot(i) for i in due
-                 if self._may_grow(i) and self._res.n[i] >= 2
-                 and self._trees[i].features and self._trees[i].classes]
-        if slots:
-            self._cache.prefetch(slots, len(self._classes))
+    def _mutate_after_numpy_prunes(self, numpy_prunes, due, steps, pruned) -> None:
+        """5. for trees whose counts the compiled pruning does not take (not small integers,
+        as a foreign tree's may be): numpy prunes them, then the due trees grow in rounds."""
+        for i in np.flatnonzero(numpy_prunes).tolist():
+            self._cache.prune(i, self._budget(float(self._fitness[i])))
+            pruned[i] = True
+        K.mutate(self._cache.state(), due, steps, pruned, self._fitness, self.max_nodes,
+                 self._pack.vseg)
 
     def _recombine(self) -> None:
         """4. The N fittest make a child from the union of their S, X and Y; the weakest leaves."""
@@ -509,8 +440,8 @@ class EvolutionaryForest:
         features: list[str] = []
         classes: list[Any] = []
         for p in parents:
-            features += [f for f in self._trees[p].features if f not in features]
-            classes += [c for c in self._trees[p].classes if c not in classes]
+            features += [f for f in self._pack.features[p] if f not in features]
+            classes += [c for c in self._pack.classes[p] if c not in classes]
         res = self._res
         Xs = np.concatenate([res.X[p, : res.n[p]] for p in parents])
         ys = np.concatenate([res.y[p, : res.n[p]] for p in parents])
@@ -522,39 +453,36 @@ class EvolutionaryForest:
         tcls = np.array([self._cidx[c] for c in classes], dtype=np.int64)
         inv = np.full(max(len(self._classes), 1), -1, dtype=np.int64)
         inv[tcls] = np.arange(tcls.size)
-        child = Tree(features, classes, capacity=15)
-        self._builder.fit(child, Xs[:, cols], inv[ys], max_nodes=self._budget(fitness))
-        self._place(weakest, child, fitness, "self", cols, tcls)
+        self._place(weakest, Tree(features, classes, capacity=15), fitness, "self", cols, tcls)
+        pk = self._pack  # the child grows where it lives
+        K.fit(pk.nodes, pk.thr, pk.counts, pk.meta, pk.tcols, pk.tcls, weakest,
+              np.ascontiguousarray(Xs), inv[ys], self._budget(fitness), self.max_depth,
+              self.min_samples_leaf, 0.0, xlogx_table(ys.size + 1))
         res.fill(weakest, Xs, ys)
 
     def _place(self, i: int, tree: Tree, fitness: float, origin: str, cols, tcls) -> None:
         """Tree ``i`` becomes ``tree`` (columns ``cols``, classes ``tcls``), with an empty
         reservoir and age 0."""
-        self._trees[i] = tree
-        self._tcols[i] = cols
-        self._tcls[i] = tcls
+        if not self._pack.fits(tree):
+            trees = self._trees
+            trees[i] = tree
+            self._rebuild_pack(trees, int(self._pack.vseg[0]), seg=2 * self._pack.seg)
+        self._pack.load(i, tree, cols, tcls)
         self._fitness[i] = fitness
         self._origin[i] = origin
         self._age[i] = 0
         self._since_mut[i] = 0
         self._res.n[i] = 0
-        self._lcls[i] = -1
-        self._lcls[i, tcls] = np.arange(len(tcls))
         self._cache.forget(i)  # its reservoir leaves are found at its first mutation
         self._refresh(i)
 
     # ------------------------------------------------------------ prediction
-    def _voters(self) -> np.ndarray:
-        """6. The ``n_voters`` fittest trees."""
-        m = self.n_voters or max(1, self.n_trees // 2)
-        return np.argsort(-self._fitness, kind="stable")[: min(m, self.n_trees)]
-
     def _proba(self, Xg: np.ndarray) -> np.ndarray:
+        """6. The vote of the ``n_voters`` fittest trees (half the population by default)."""
         if not self._classes:
             return np.zeros((Xg.shape[0], 0))
-        voters = self._voters()
-        w = np.maximum(self._fitness[voters], 0.0)
-        return self._pack.vote(Xg, voters, w, self.class_quorum)
+        m = min(self.n_voters or max(1, self.n_trees // 2), self.n_trees)
+        return self._pack.vote(np.ascontiguousarray(Xg), self._fitness, m, self.class_quorum)
 
     def predict_proba_one(self, x: dict) -> dict[Any, float]:
         """``{label: probability}`` over ``classes_`` (``{}`` before any learning)."""
@@ -587,7 +515,7 @@ class EvolutionaryForest:
         order = np.argsort(-self._fitness, kind="stable")[:n]
         return [
             Member(
-                self._trees[i].copy(),
+                self._pack.tree(int(i)).copy(),
                 float(self._fitness[i]),
                 self._origin[i],
                 int(self._age[i]),
@@ -598,7 +526,7 @@ class EvolutionaryForest:
 
     def _samples_of(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         n = int(self._res.n[i])
-        X = self._res.X[i, :n][:, self._tcols[i]]
+        X = self._res.X[i, :n][:, self._pack.cols(i)]
         y = self._lcls[i, self._res.y[i, :n]]
         keep = (y >= 0) & np.isfinite(X).all(axis=1)
         return X[keep].astype(np.float32), y[keep]
@@ -790,7 +718,7 @@ class EvolutionaryForest:
         forest._fidx = {f: i for i, f in enumerate(forest._features)}
         forest._classes = list(d["classes"])
         forest._cidx = {c: i for i, c in enumerate(forest._classes)}
-        forest._trees = [Tree.from_state(s) for s in d["trees"]]
+        trees = [Tree.from_state(s) for s in d["trees"]]
         forest._fitness = np.asarray(d["fitness"], np.float64).copy()
         forest._origin = list(d["origin"])
         forest._age = np.asarray(d["age"], np.int64).copy()
@@ -799,20 +727,22 @@ class EvolutionaryForest:
         forest._res.load_state(d, G)
         forest._recent.load_state(d, G)
         forest._n_seen = int(d["n_seen"])
-        forest._tcols = [
-            np.array([forest._fidx[f] for f in t.features], np.int64) for t in forest._trees
-        ]
-        forest._tcls = [
-            np.array([forest._cidx[c] for c in t.classes], np.int64) for t in forest._trees
-        ]
-        forest._lcls = np.full((forest.n_trees, len(forest._classes)), -1, dtype=np.int64)
-        for i, tcls in enumerate(forest._tcls):
-            forest._lcls[i, tcls] = np.arange(len(tcls))
-        forest._rebuild_pack()
+        forest._rebuild_pack(trees)
         return forest
 
     def __repr__(self) -> str:
         return f"EvolutionaryForest(seed={self.seed}, n_trees={self.n_trees}, seen={self._n_seen})"
+
+
+def _key_columns(keys: tuple, fidx: dict[str, int], G: int):
+    """For a dict's ``keys``: the order of its values that gives the forest's ``G`` columns
+    (None unless it has each exactly once), and the columns of the keys the forest knows."""
+    cols = np.array([fidx.get(k if type(k) is str else str(k), -1) for k in keys], dtype=np.int64)
+    known = cols >= 0
+    order = None
+    if len(keys) == G and np.array_equal(np.sort(cols), np.arange(G)):
+        order = np.argsort(cols)
+    return order, cols[known], known
 
 
 def _ints_to_str(state: Any) -> Any:

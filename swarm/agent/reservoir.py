@@ -113,22 +113,18 @@ class RecentSamples:
         self.size = size
         self.X = np.zeros((size, 0))
         self.y = np.zeros(size, dtype=np.int64)
-        self.n = 0
-        self.pos = 0
+        self.ring = np.zeros(2, dtype=np.int64)  # samples held, slot of the next
+
+    @property
+    def n(self) -> int:
+        return int(self.ring[0])
+
+    @property
+    def pos(self) -> int:
+        return int(self.ring[1])
 
     def add_features(self, n: int) -> None:
         self.X = np.concatenate([self.X, np.full((self.size, n), np.nan)], 1)
-
-    def remember(self, Xg: np.ndarray, yi: np.ndarray) -> None:
-        B = self.size
-        if B <= 0:
-            return
-        Xg, yi = Xg[-B:], yi[-B:]
-        idx = (self.pos + np.arange(yi.size)) % B
-        self.X[idx] = Xg
-        self.y[idx] = yi
-        self.pos = int((self.pos + yi.size) % B)
-        self.n = min(self.n + yi.size, B)
 
     def oldest_first(self) -> np.ndarray:
         """Indices of the samples held, oldest first."""
@@ -141,4 +137,4 @@ class RecentSamples:
     def load_state(self, d: dict[str, Any], n_features: int) -> None:
         self.X = np.asarray(d["buf_X"], np.float64).reshape(self.size, n_features).copy()
         self.y = np.asarray(d["buf_y"], np.int64).copy()
-        self.n, self.pos = int(d["buf_n"]), int(d["buf_pos"])
+        self.ring[:] = int(d["buf_n"]), int(d["buf_pos"])

@@ -9,7 +9,8 @@ reached the node, in the column order of ``classes``). This is the layout of sci
 What grows and prunes a tree is :class:`swarm.agent.builder.TreeBuilder` (entropy
 dichotomization); ``Tree.fit``, ``grow`` and ``prune`` are shortcuts to it. A tree changes only
 through :meth:`Tree.split`, :meth:`Tree.collapse`, :meth:`Tree.reset`, :meth:`Tree.compact`,
-:meth:`Tree.add_class`, :meth:`Tree.add_feature` and its writable ``counts``.
+:meth:`Tree.add_class`, :meth:`Tree.add_feature`, :meth:`Tree.become` and its writable
+``counts``.
 
 A missing value (NaN, only produced internally for a feature absent from a sample) goes right.
 """
@@ -125,6 +126,11 @@ class Tree:
         return self._n
 
     @property
+    def capacity(self) -> int:
+        """Node slots allocated (``size`` at most; more are added by doubling, as needed)."""
+        return self._feature.shape[0]
+
+    @property
     def renumberings(self) -> int:
         """How many times :meth:`compact` renumbered the nodes: node indices held elsewhere from
         before the last one are stale."""
@@ -233,6 +239,13 @@ class Tree:
             self._depth[child] = self._depth[node] + 1
             self._counts[child] = c
 
+
+    def become(self, other: Tree) -> None:
+        """Take ``other``'s nodes, slot for slot (a builder that grew a copy hands it back)."""
+        for name in ("_feature", "_threshold", "_left", "_right", "_depth", "_counts"):
+            setattr(self, name, getattr(other, name))
+        self.classes = list(other.classes)
+        self._n, self._n_live, self._compactions = other._n, other._n_live, other._compactions
 
     def collapse(self, node: int) -> tuple[int, int]:
         """Make internal ``node`` a leaf; its two children (leaves) become orphan slots until the

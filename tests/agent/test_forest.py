@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from swarm.agent import kernels as K
 from swarm.agent.forest import EvolutionaryForest, Member
 from swarm.agent.tree import Tree, TreeFormatError
 
@@ -83,25 +84,24 @@ def test_recombination_takes_the_union():
 
 
 def test_mutation_keeps_each_tree_within_budget():
-    budgets = []
-
-    class Checked(EvolutionaryForest):
-        def _mutate(self, i):
-            changed = super()._mutate(i)
-            budgets.append((self._trees[i].n_nodes, self._budget(float(self._fitness[i]))))
-            return changed
-
-    f = Checked(seed=4, n_trees=8, k=3, max_nodes=31)
+    """Right after its mutation a tree is within its node budget; one whose fitness collapsed is
+    pruned down to it."""
+    f = EvolutionaryForest(seed=4, n_trees=8, k=3, max_nodes=31)
     X, y = stream(2, 1500)
-    f.learn_many(X, y)
+    budgets = []
+    for row, label in zip(X, y, strict=True):
+        before = f._since_mut.copy()
+        f.learn_many(row[None], [label])
+        for i in np.flatnonzero(f._since_mut < before):  # mutated: its count started again
+            budgets.append((f._trees[i].n_nodes, f._budget(float(f._fitness[i]))))
     assert budgets
     assert all(n <= b for n, b in budgets)
     assert max(n for n, _ in budgets) > 3  # trees did grow
-    # a tree whose fitness collapses is pruned down to its budget
-    f._fitness[0] = 0.1
-    f._since_mut[0] = f.mutation_period
-    Checked._mutate(f, 0)
-    assert f._trees[0].n_nodes <= f._budget(0.1)
+    big = int(np.argmax([t.n_nodes for t in f._trees]))
+    f._fitness[big] = 0.1
+    f._since_mut[big] = f.mutation_period
+    f.learn_many(X[:1], y[:1])
+    assert f._trees[big].n_nodes <= f._budget(float(f._fitness[big])) < 9
 
 
 def test_memory_is_bounded():
@@ -287,30 +287,35 @@ def test_split_cache_matches_a_full_search():
                 f.learn_one({str(j): float(v) for j, v in enumerate(x)}, int(label))
         else:
             f.learn_many(X[start : start + 30], y[start : start + 30])
+        pk, cache, builder = f._pack, f._cache, f._cache.builder
         for i, tree in enumerate(f._trees):
-            cache = f._cache
-            if cache.version[i] != tree.renumberings:
+            if pk.meta[i, K.VERSION] != tree.renumberings:
                 continue  # renumbered since: the next mutation recomputes everything
-            n = int(f._res.n[i])
+            n, nc = int(f._res.n[i]), len(tree.classes)
             X_local = f._res.X[i, :n][:, f._tcols[i]]
             y_local = f._lcls[i, f._res.y[i, :n]]
             leaf_of = f._res.leaf[i, :n]
             np.testing.assert_array_equal(leaf_of, tree.apply(X_local))
-            changed = cache._live_dirty(f._slot(i))
-            builder = cache.builder
-            if changed:
+            changed = np.flatnonzero(K._take_dirty(pk.nodes, pk.meta, cache.flags, i,
+                                                   f.max_depth))
+            if changed.size:  # brought up to date, as the next grow would
                 found = builder.best_splits(tree, X_local, y_local, leaf_of, changed, n_total=1)
-                cache.best[i].update(found)
+                for leaf, (gain, j, thr, lc, rc) in found.items():
+                    cache.flags[K.VALID, i, leaf] = True
+                    cache.bestf[:, i, leaf] = gain, thr
+                    cache.bestj[i, leaf] = j
+                    cache.bestc[:, i, leaf, :nc] = lc, rc
+            cached = np.flatnonzero(cache.flags[K.VALID, i])
             leaves = tree.leaves()
             leaves = leaves[tree.node_depth[leaves] < f.max_depth]
             full = builder.best_splits(tree, X_local, y_local, leaf_of, leaves, n_total=1)
-            assert set(cache.best[i]) == set(full)
+            assert set(cached.tolist()) == set(full)
             for leaf, (gain, j, thr, lc, rc) in full.items():
-                c_gain, c_j, c_thr, c_lc, c_rc = cache.best[i][leaf]
-                assert (c_j, c_thr) == (j, thr)
+                c_gain, c_thr = cache.bestf[:, i, leaf]
+                assert (cache.bestj[i, leaf], c_thr) == (j, thr)
                 assert c_gain == pytest.approx(gain, rel=1e-9, abs=1e-9)
-                np.testing.assert_array_equal(c_lc, lc)
-                np.testing.assert_array_equal(c_rc, rc)
+                np.testing.assert_array_equal(cache.bestc[0, i, leaf, :nc], lc)
+                np.testing.assert_array_equal(cache.bestc[1, i, leaf, :nc], rc)
             checked += 1
     assert checked > 100
 
