@@ -26,7 +26,8 @@ def test_a_rogue_peer_costs_the_honest_robots_nothing(tmp_path, map_name):
                      until=UNTIL)  # fmt: skip
     assert base["code"] == 0 and hit["code"] == 0
     rogue = hit["rogue"]
-    assert rogue is not None and rogue["rounds"] >= 10 * UNTIL / 2 * 0.8, rogue
+    log = (tmp_path / "attacked" / "rogue.log").read_text()[-2000:]
+    assert rogue is not None and rogue["rounds"] >= 10 * UNTIL / 2 * 0.8, (rogue, log)
     for what in ("passable", "walls", "trees as the victim", "forged bye",
                  "forged clock", "replayed trees", "replayed clock", "unsigned clock"):
         assert rogue["sent"].get(what, 0) > 0, (what, rogue)

@@ -192,7 +192,7 @@ def inverted(template: dict[str, Any], rng: np.random.Generator) -> dict[str, An
     return {"tree": tree, "fitness": 1.0, "origin": ROGUE, "age": 10**6, "samples": samples}
 
 
-def run(args: argparse.Namespace) -> dict[str, Any]:
+def run(args: argparse.Namespace) -> None:
     conf = MeshConfig(swarm_id=args.swarm_id, agent_id=ROGUE, connect=args.connect).to_zenoh()
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -217,8 +217,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             if t >= next_round:
                 rogue.round(args.attack)
                 next_round += period
+        # printed before the session closes: closing may hang on peers that are gone, and a
+        # rogue killed then has still reported
+        print(json.dumps(rogue.report()), flush=True)
         del subs, tokens
-    return rogue.report()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -237,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
     unknown = set(args.attack.split(",")) - set(ATTACKS)
     if unknown:
         parser.error(f"unknown attack {sorted(unknown)[0]!r} (known: {', '.join(ATTACKS)})")
-    print(json.dumps(run(args)), flush=True)
+    run(args)
     return 0
 
 
