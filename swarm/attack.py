@@ -3,7 +3,9 @@
 
 The robots and the rogue share one roster (``robot0..2`` and ``rogue``), made per run: the rogue
 is a member that lies, and it claims the others' ids without their keys. ``compare`` sets each
-attacked run beside the same seed without the rogue.
+attacked run beside the same seed without the rogue. The attack ``silent`` starts
+``python -m swarm.exchange.silent`` instead: the rogue's key joins as a member that stops ticking
+at sim ``until``.
 """
 
 from __future__ import annotations
@@ -23,19 +25,22 @@ from swarm.exchange.rogue import ROGUE
 from swarm.launch import launch
 
 ROBOTS = 3
+SILENT = "silent"  # the attack of a member that joins and never ticks
 WALL_LIMIT = 600.0  # wall seconds a run may take
 
 
 def run(out: Path, map_name: str, seed: int, time_limit: float, attack: str | None = None,
-        rate: float = 1.0, until: float = float("inf")) -> dict[str, Any]:
-    """One run (``attack`` None: the honest robots alone); its records and the rogue's report."""
+        rate: float = 1.0, until: float = float("inf"),
+        config: Path | None = None) -> dict[str, Any]:
+    """One run (``attack`` None: the honest robots alone); its records and the rogue's report.
+    ``config``: a TOML file for the robots (``swarm agent --config``)."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "launch.json").unlink(missing_ok=True)
     keys = provision(out / "keys", [*(f"robot{i}" for i in range(ROBOTS)), ROGUE]).parent
     tag = hashlib.blake2b(str(attack).encode(), digest_size=4).hexdigest()  # ids are short
     swarm_id = f"attack-{map_name}-{seed}-{tag}-{rate:g}".replace(":", "_")
     agent_args = {"map": map_name, "mode": "exchange", "seed": seed, "time_limit": time_limit,
-                  "quiet": True}
+                  "quiet": True, "config": str(config) if config else None}
     result: dict[str, Any] = {}
 
     def honest() -> None:
@@ -63,9 +68,12 @@ def _start_rogue(out: Path, swarm_id: str, keys: Path, attack: str, rate: float,
     if not plan.exists():
         return None
     endpoints = json.loads(plan.read_text())["listen"].values()
-    argv = [sys.executable, "-m", "swarm.exchange.rogue", attack, "--swarm-id", swarm_id,
-            "--connect", ",".join(endpoints), "--keys", str(keys), "--rate", str(rate),
-            "--until", str(until)]
+    common = ["--swarm-id", swarm_id, "--connect", ",".join(endpoints), "--keys", str(keys)]
+    if attack == SILENT:
+        argv = [sys.executable, "-m", "swarm.exchange.silent", *common, "--freeze-at", str(until)]
+    else:
+        argv = [sys.executable, "-m", "swarm.exchange.rogue", attack, *common, "--rate",
+                str(rate), "--until", str(until)]
     log = open(out / "rogue.log", "w")  # noqa: SIM115 - the child owns it
     return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=log, text=True,
                             start_new_session=True)

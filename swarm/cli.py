@@ -266,6 +266,7 @@ def _run_agent(args: argparse.Namespace) -> int:
 
 def _agent(args: argparse.Namespace, output: _Output) -> int:
     from swarm.agent.checkpoint import CheckpointError
+    from swarm.agent.kernels import warm
     from swarm.agent.loop import Agent, robot_seeds
     from swarm.agent.telemetry import Recorder
     from swarm.files import remove_stale
@@ -286,6 +287,8 @@ def _agent(args: argparse.Namespace, output: _Output) -> int:
         _stop_with_parent(args.parent_pid)
     world_seed, _ = robot_seeds(cfg.seed, cfg.robot)
     world = World(_check_map(cfg.map), start=cfg.robot, seed=world_seed)
+    if mesh_config is not None:  # loaded before it joins, so that no peer waits on the loading
+        warm()
     mesh = _open_mesh(mesh_config) if mesh_config is not None else None
     recorder = (Recorder(args.rerun, args.recording_id or args.swarm_id, agent_id, cfg.robot,
                          connect=args.rerun_connect or None) if args.rerun else None)

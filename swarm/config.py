@@ -136,7 +136,7 @@ class AgentConfig(_Section):
     positive: ClassVar[tuple[str, ...]] = (
         "time_limit", "share_period", "lag_bound", "replan_period", "checkpoint_period",
         "telemetry_period", "goal_radius", "cruise_speed", "share_trees", "switch_gain",
-        "replan_change", "off_path", "surprise_period", "clock_period", "peer_wait",
+        "replan_change", "off_path", "surprise_period", "clock_period", "peer_grace",
         "startup_wait", "progress_period", "forest_log_period", "risk_penalty", "blocked_above",
     )
 
@@ -163,9 +163,9 @@ class AgentConfig(_Section):
     off_path: float = 1.5              # metres off the planned path that force a replan
     surprise_period: float = 0.5       # sim s between belief refreshes forced by surprises
     # keeping in step with peers
-    clock_period: float = 0.1          # sim seconds between clock ticks sent to peers
+    clock_period: float = 0.5          # sim seconds between clock ticks sent to peers
     startup_wait: float = 60.0         # wall seconds to wait for the expected peers to appear
-    peer_wait: float = 120.0           # wall seconds a live but silent peer may hold it back
+    peer_grace: float = 10.0           # wall seconds a peer's clock may stand still holding it
     # what it reports
     progress_period: float = 10.0      # sim seconds between progress lines
     forest_log_period: float = 1.0     # sim seconds between forest statistics logged to rerun
@@ -187,6 +187,9 @@ class AgentConfig(_Section):
                 and self.wall_clearance >= 0):
             raise ConfigError("agent.blocked_above: must be in (0, 1]; agent.wall_clearance: "
                               ">= 0")
+        if self.clock_period > self.lag_bound:
+            raise ConfigError(f"agent.clock_period: must be at most agent.lag_bound "
+                              f"({self.lag_bound:g}), got {self.clock_period:g}")
         if not (math.isfinite(self.pace) and self.pace >= 0):
             raise ConfigError(f"agent.pace: must be 0 (unpaced) or a positive number, "
                               f"got {self.pace!r}")

@@ -49,4 +49,4 @@ def test_a_rogue_peer_costs_the_honest_robots_nothing(tmp_path, map_name):
         assert STRANGER not in peers and peers["rogue"]["joined"] == []
         for peer, seen in honest["peers"].items():
             assert (peers[peer]["joined"], peers[peer]["left"]) == (seen["joined"], seen["left"])
-        assert attacked["max_lag"] <= 1.0 + 0.05 and attacked["peer_waits"] == 0
+        assert attacked["max_lag"] <= 1.0 + 0.05 and attacked["determinism"]["kept"]

@@ -16,6 +16,7 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 RETICK_WALL = 0.05  # wall seconds between repeats of its clock while it waits for peers
+EPSILON = 1e-6  # sim seconds: sums of control periods that should meet differ in their last bits
 
 
 class Gossip(Protocol):
@@ -52,11 +53,15 @@ class Lockstep:
     """Sim time kept in step with the live peers, over a :class:`Gossip`.
 
     The robot ticks its clock every ``clock_period`` sim seconds, never runs more than
-    ``lag_bound`` ahead of the slowest live peer, and meets every live peer at each share instant
-    (:meth:`meet`), so that what it adopts and when depends on seeds, not machine speed. A peer
-    that leaves stops counting; one that stays but does not advance for ``peer_wait`` wall
-    seconds is waited for no longer (counted in ``peer_waits``). ``on_change(peer, "joined" |
-    "left", t)`` hears of every change of membership; ``stopped()`` ends any wait.
+    ``lag_bound`` ahead of the slowest peer it holds to, and meets every one at each share
+    instant (:meth:`meet`), so that what it adopts and when depends on seeds, not machine speed.
+    A peer that leaves stops counting. One that stays but whose clock stands still for
+    ``peer_grace`` wall seconds while it holds this robot back is *released*: it holds nothing
+    back until its clock is within ``lag_bound`` again, and the run has lost its determinism
+    (:attr:`events` say which peer, when and why). A peer first heard more than ``lag_bound``
+    behind (one that came back) is released the same way, so that it catches up without
+    stalling the others. ``on_change(peer, "joined" | "left", t)`` hears of every change of
+    membership; ``stopped()`` ends any wait.
     """
 
     def __init__(
@@ -64,20 +69,27 @@ class Lockstep:
         gossip: Gossip,
         lag_bound: float,
         clock_period: float,
-        peer_wait: float,
+        peer_grace: float,
         on_change: Callable[[str, str, float], None] = lambda peer, change, t: None,
         stopped: Callable[[], bool] = lambda: False,
     ) -> None:
         self.gossip = gossip
         self.lag_bound = lag_bound
         self.clock_period = clock_period
-        self.peer_wait = peer_wait
+        self.peer_grace = peer_grace
         self.on_change = on_change
         self.stopped = stopped
         self.members: set[str] = set()
-        self.max_lag = 0.0      # sim seconds it was ever ahead of the slowest peer heard
-        self.peer_waits = 0     # waits given up after peer_wait
+        self.max_lag = 0.0      # sim seconds it was ever ahead of the slowest peer held to
+        self.events: list[dict[str, Any]] = []  # peers released and back, in order
+        self._released: set[str] = set()
+        self._moved: dict[str, tuple[float | None, float]] = {}  # peer: (clock, wall when set)
         self._next_tick = 0.0
+
+    @property
+    def deterministic(self) -> bool:
+        """Whether every peer was held to all along (no release: the run depends on seeds)."""
+        return not any(e["event"] == "released" for e in self.events)
 
     def join(self, expect_peers: int, timeout: float) -> None:
         """Wait (at most ``timeout`` wall seconds) until ``expect_peers`` peers are alive."""
@@ -88,50 +100,84 @@ class Lockstep:
 
     def advance(self, t: float, step: float) -> None:
         """Before stepping from ``t`` by ``step``: tick when due, and wait while the step would
-        take it more than ``lag_bound`` ahead of the slowest live peer."""
+        take it more than ``lag_bound`` ahead of the slowest peer held to."""
         if t >= self._next_tick:
-            self.gossip.publish_clock(t)
-            self._next_tick += self.clock_period
-        ahead = t + step - self.lag_bound
-        self._wait_until(lambda clocks: all(c >= ahead for c in clocks), t)
+            self._tick(t)
+        ahead = t + step - self.lag_bound - EPSILON
+        self._wait_until(lambda clock: clock >= ahead, t)
 
     def meet(self, t: float) -> None:
-        """A share instant: tell the peers it is at ``t`` and wait until every live one is."""
-        self.gossip.publish_clock(t)
-        self._wait_until(lambda clocks: all(c >= t for c in clocks), t)
+        """A share instant: tell the peers it is at ``t`` and wait until every one held is."""
+        self._tick(t)
+        self._wait_until(lambda clock: clock >= t - EPSILON, t)
 
-    def _wait_until(self, ready: Callable[[list[float]], bool], t: float) -> None:
-        """Block until ``ready(clocks of the live peers)``; a peer that leaves stops counting.
+    def _tick(self, t: float) -> None:
+        """Publish the clock, and set the next tick on the ``clock_period`` grid after ``t``."""
+        self.gossip.publish_clock(t)
+        while self._next_tick <= t:
+            self._next_tick += self.clock_period
+
+    def _wait_until(self, ready: Callable[[float], bool], t: float) -> None:
+        """Block until every peer held to has a clock that is ``ready``; a peer that leaves
+        or is released stops counting, and a member not heard yet holds it back (as 0).
 
         While waiting it repeats its own clock (``t``): a peer that joined or came back since the
         last tick would otherwise never hear it, and each would wait for the other."""
-        deadline = None
         next_tick = wallclock.monotonic() + RETICK_WALL
         while True:
             clocks = self.gossip.peer_clocks()
             members = self.gossip.peers()
             if members != self.members:
                 self._membership_changed(members, t)
-            # a member not heard yet (just joined or back) holds this one back, but has no lag
-            live = [clocks.get(p, 0.0) for p in members]
-            heard = [clocks[p] for p in members if p in clocks]
+            now = wallclock.monotonic()
+            self._watch(clocks, t, now)
+            held = [p for p in sorted(members) if p not in self._released]
+            heard = [clocks[p] for p in held if p in clocks]
             if heard:
                 self.max_lag = max(self.max_lag, t - min(heard))
-            if ready(live) or self.stopped():
+            waiting_for = [p for p in held if not ready(clocks.get(p, 0.0))]
+            if not waiting_for or self.stopped():
                 return
-            now = wallclock.monotonic()
-            deadline = deadline or now + self.peer_wait
-            if now > deadline:
-                self.peer_waits += 1
-                return
+            for peer in waiting_for:
+                if now - self._moved[peer][1] > self.peer_grace:
+                    self._release(peer, t, f"its clock stood at {clocks.get(peer)} for "
+                                           f"{self.peer_grace:g} wall s")
             if now >= next_tick:
                 self.gossip.publish_clock(t)
                 next_tick = now + RETICK_WALL
             wallclock.sleep(0.0005)
+
+    def _watch(self, clocks: dict[str, float], t: float, now: float) -> None:
+        """Note when each member's clock last moved; release one first heard far behind, and
+        hold to a released one again once it is within ``lag_bound``."""
+        for peer in self.members:
+            clock = clocks.get(peer)
+            seen = self._moved.get(peer)
+            if seen is not None and seen[0] == clock:
+                continue
+            self._moved[peer] = (clock, now)
+            if clock is None:
+                continue
+            behind = clock < t - self.lag_bound
+            if peer in self._released and not behind:
+                self._released.discard(peer)
+                self._note("held", peer, t, f"its clock is back at {clock:g}")
+            elif behind and (seen is None or seen[0] is None) and peer not in self._released:
+                self._release(peer, t, f"first heard at {clock:g}, more than the lag bound behind")
+
+    def _release(self, peer: str, t: float, why: str) -> None:
+        self._released.add(peer)
+        self._note("released", peer, t, why)
+
+    def _note(self, event: str, peer: str, t: float, why: str) -> None:
+        self.events.append({"t": round(t, 3), "peer": peer, "event": event, "why": why})
 
     def _membership_changed(self, members: set[str], t: float) -> None:
         for change, peers in (("joined", members - self.members),
                               ("left", self.members - members)):
             for peer in sorted(peers):
                 self.on_change(peer, change, t)
+                if change == "left":
+                    self._moved.pop(peer, None)
+                    self._released.discard(peer)
         self.members = set(members)

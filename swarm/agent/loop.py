@@ -77,7 +77,8 @@ class Record:
     adoptions: list[tuple[float, float]] = field(default_factory=list)  # (sim t, unix time)
     max_lag: float = 0.0
     peers: dict[str, dict[str, Any]] = field(default_factory=dict)  # per peer: see Agent._peer
-    peer_waits: int = 0
+    # kept: no peer was released from the lockstep; events: each release and return (Lockstep)
+    determinism: dict[str, Any] = field(default_factory=lambda: {"kept": True, "events": []})
     accuracy: list[tuple[float, float]] = field(default_factory=list)
     network: dict[str, int] = field(default_factory=dict)
     wall_time: float = 0.0
@@ -128,7 +129,7 @@ class Agent:
         self._quota = AdoptionQuota(per_share=cfg.share_trees)
         self._pending: list[dict[str, Any]] = []
         self.lockstep = None if self.gossip is None else Lockstep(
-            self.gossip, cfg.lag_bound, cfg.clock_period, cfg.peer_wait,
+            self.gossip, cfg.lag_bound, cfg.clock_period, cfg.peer_grace,
             on_change=self._membership_changed, stopped=lambda: self._stop)
         self._init_loop()
         self._stop = False
@@ -483,7 +484,8 @@ class Agent:
     def _save(self) -> None:
         if self.lockstep is not None:
             self.record.max_lag = self.lockstep.max_lag
-            self.record.peer_waits = self.lockstep.peer_waits
+            self.record.determinism = {"kept": self.lockstep.deterministic,
+                                       "events": self.lockstep.events}
         if self.out_dir is None:
             return
         if self.learns and self.record.status != "running":

@@ -45,8 +45,10 @@ from typing import Any
 import msgpack
 import numpy as np
 
+from swarm.exchange.keys import CHANNELS
+
 WIRE_VERSION = 4
-KINDS = ("trees", "pose", "clock", "bye")
+KINDS = CHANNELS  # a message's kind is the channel it travels on (keys.py is their one home)
 #: the signature entry that ends a signed message: key "sig" (fixstr 3), bin 8 of 64 bytes
 SIG_ENTRY = b"\xa3sig\xc4\x40"
 SIG_BYTES = 64
@@ -112,6 +114,8 @@ class Message:
     offers: list[dict[str, Any]] = field(default_factory=list)
     #: pose: ``(x, y, yaw)``
     pose: tuple[float, float, float] | None = None
+    #: clock: the sim time of the sender's latest tree bundle (None: it has sent none)
+    bundle: float | None = None
 
 
 # ----------------------------------------------------------------------------------------- encode
@@ -179,24 +183,9 @@ def bundle_fields(
     the N thresholds, then all counts, and all sample rows ``x`` (flat) and labels ``y``."""
     trees = [offer["tree"] for offer in offers]
     nodes = [len(tree["feature"]) for tree in trees]
-    name_sets: dict[tuple[Any, ...], int] = {}
-    label_sets: dict[tuple[Any, ...], int] = {}
-    feature_set, class_set, counts, rows, xs, ys = [], [], [], [], [], []
-    for offer, tree, n in zip(offers, trees, nodes, strict=True):
-        if not len(tree["threshold"]) == len(tree["left"]) == len(tree["right"]) == n:
-            raise ValueError("a tree's feature, threshold, left and right need one length")
-        feature_set.append(name_sets.setdefault(tuple(tree["features"]), len(name_sets)))
-        labels = tuple(tree["classes"])  # keyed with types: 1, 1.0 and True stay apart
-        class_set.append(label_sets.setdefault((labels, *map(type, labels)), len(label_sets)))
-        flat = np.ravel(tree["counts"])
-        if flat.size != n * len(labels):
-            raise ValueError(f"counts of {flat.size} values for {n} nodes x {len(labels)} classes")
-        counts.append(flat)
-        x, y = _sample_arrays(offer, len(tree["features"]), len(labels))
-        rows.append(-1 if y is None else y.shape[0])
-        if y is not None:
-            xs.append(x)
-            ys.append(y)
+    name_sets, label_sets, feature_set, class_set, counts, rows, xs, ys = _per_tree(
+        offers, trees, nodes
+    )
     join = np.concatenate
     x = join([np.empty(0, SAMPLE_ARRAYS["sample_x"]), *xs])
     y = join([np.empty(0, SAMPLE_ARRAYS["sample_y"]), *ys])
@@ -224,6 +213,30 @@ def bundle_fields(
         "sample_y": y.tobytes(),
     }
     return fields, ints, floats, x, y
+
+
+def _per_tree(offers: list[dict[str, Any]], trees: list[dict[str, Any]], nodes: list[int]) -> tuple:
+    """The tables of distinct feature-name lists and class-label lists, then per tree: its
+    indices into them, its flat counts, its sample count (-1: none) and its sample arrays."""
+    name_sets: dict[tuple[Any, ...], int] = {}
+    label_sets: dict[tuple[Any, ...], int] = {}
+    feature_set, class_set, counts, rows, xs, ys = [], [], [], [], [], []
+    for offer, tree, n in zip(offers, trees, nodes, strict=True):
+        if not len(tree["threshold"]) == len(tree["left"]) == len(tree["right"]) == n:
+            raise ValueError("a tree's feature, threshold, left and right need one length")
+        feature_set.append(name_sets.setdefault(tuple(tree["features"]), len(name_sets)))
+        labels = tuple(tree["classes"])  # keyed with types: 1, 1.0 and True stay apart
+        class_set.append(label_sets.setdefault((labels, *map(type, labels)), len(label_sets)))
+        flat = np.ravel(tree["counts"])
+        if flat.size != n * len(labels):
+            raise ValueError(f"counts of {flat.size} values for {n} nodes x {len(labels)} classes")
+        counts.append(flat)
+        x, y = _sample_arrays(offer, len(tree["features"]), len(labels))
+        rows.append(-1 if y is None else y.shape[0])
+        if y is not None:
+            xs.append(x)
+            ys.append(y)
+    return name_sets, label_sets, feature_set, class_set, counts, rows, xs, ys
 
 
 def encode_trees(
@@ -255,8 +268,16 @@ def encode_pose(
     return _pack(message, sign)
 
 
-def encode_clock(sender: str, seq: int, sim_time: float, sign: Signer | None = None) -> bytes:
-    return _pack(_header("clock", sender, seq, sim_time), sign)
+def encode_clock(
+    sender: str, seq: int, sim_time: float, sign: Signer | None = None,
+    bundle: float | None = None,
+) -> bytes:  # fmt: skip
+    """A clock tick; ``bundle``: the sim time of the sender's latest tree bundle, if any (a
+    receiver counts the tick only once it holds that bundle)."""
+    message = _header("clock", sender, seq, sim_time)
+    if bundle is not None:
+        message["b"] = float(bundle)
+    return _pack(message, sign)
 
 
 def encode_bye(sender: str, seq: int, sim_time: float, sign: Signer | None = None) -> bytes:
@@ -323,6 +344,8 @@ def _decode(data: bytes | bytearray | memoryview) -> Message:
     if kind == "pose":
         pose = (_number(message, "x"), _number(message, "y"), _number(message, "yaw"))
         return Message(kind, sender, seq, sim_time, pose=pose)
+    if kind == "clock" and "b" in message:
+        return Message(kind, sender, seq, sim_time, bundle=_number(message, "b"))
     return Message(kind, sender, seq, sim_time)
 
 
@@ -549,78 +572,97 @@ def _check_forest(
     of whole-array numpy calls per bundle (their fixed cost dominates): no per-tree loop, no
     gathering of the internal nodes. Each step says which rule of docs/wire.md it is.
     """
-    n_nodes = ints.shape[1]
-    if _count(_isfinite(floats)) != floats.shape[0]:
-        if _count(_isfinite(floats[:n_nodes])) != n_nodes:
-            raise DecodeError("invalid", "thresholds must be finite")
-        raise DecodeError("invalid", "counts must be finite and >= 0")
-    if floats.shape[0] > n_nodes and _min(floats[n_nodes:]) < 0.0:
-        raise DecodeError("invalid", "counts must be finite and >= 0")
-    n_trees = len(sizes)
+    n_nodes, n_trees = ints.shape[1], len(sizes)
+    _check_numbers(floats, n_nodes)
     feature, children = ints[0], ints[1:]
-    if _min(feature) < -1:
-        raise DecodeError("invalid", "feature index out of range")
-    if n_trees > 1:  # small per-tree arrays, made once (numpy calls on lists are slow)
-        size = np.array(sizes)
-        starts = list(itertools.accumulate(sizes, initial=0))[:-1]
-        first_keys = np.array([s + t + 1 for t, s in enumerate(starts)])  # see (4) below
-    if min(n_features) == max(n_features):
-        out_of_range = _max(feature) >= n_features[0]
-    else:
-        out_of_range = _count(feature >= np.array(n_features).repeat(size))
-    if out_of_range:
-        raise DecodeError("invalid", "feature index out of range")
+    # small per-tree arrays, made once (numpy calls on lists are slow)
+    size = np.array(sizes) if n_trees > 1 else None
+    _check_features(feature, n_features, size)
     internal = feature >= 0  # the others are leaves (feature == -1)
     n_internal = int(_count(internal))
     if 2 * n_internal != n_nodes - n_trees:
         raise DecodeError("invalid", "a tree of n nodes needs (n - 1) / 2 internal nodes")
-    node = np.arange(n_nodes)  # global index of each node
-    if n_trees == 1:
-        start: Any = 0
-        local = node
-    else:
-        start = np.array(starts).repeat(size)  # each node's tree's root
-        local = node - start  # each node's index in its tree
-    # (1) both children after their parent (c > i >= 0) at exactly the internal nodes; at a leaf
-    # both are <= its index, and (2) leaves them no value but -1: there must be 2 * leaves -1s
-    # (none at internal nodes, by (1))
-    if _count((children > local) != internal):
-        raise DecodeError("invalid", "every child index must be after its parent's and < n")
-    if _count(children == -1) != 2 * (n_nodes - n_internal):
-        raise DecodeError("invalid", "a leaf has feature == left == right == -1, others have none")
-    # (3) children inside their tree
-    if n_trees == 1:
-        beyond = _max(children, axis=None) >= n_nodes
-    else:
-        beyond = _count(children >= size.repeat(size))
-    if beyond:
-        raise DecodeError("invalid", "every child index must be after its parent's and < n")
+    start, local, shift, nulls = _layout(sizes, size, n_nodes)
+    _check_children(children, local, internal, n_nodes - n_internal, size)
     # (4) all 2m child links distinct. With (1) and (3), tree t's links are distinct local
     # indices in 1..n_t - 1, so 2 m_t <= n_t - 1; 2m == N - trees (checked above) makes every
     # one an equality: every non-root node has exactly one parent, every tree is one tree.
-    # Link keys: node c of tree t -> start_t + t + 1 + c, so a leaf's -1 goes to start_t + t,
-    # the tree's "null" key, and key - (t + 1) is the node's global index.
-    if n_trees == 1:
-        shift: Any = 1
-        nulls: Any = 0
-    else:
-        shift = first_keys.repeat(size)
-        nulls = first_keys - 1
     keys = children + shift
     links = np.bincount(keys.ravel(), minlength=n_nodes + n_trees)
     links[nulls] = 0
     if _max(links) > 1:
         raise DecodeError("invalid", "every non-root node must have exactly one parent")
     if max(sizes) > 2 * MAX_DEPTH + 1:  # a tree of depth d has at least 2d + 1 nodes
-        # by key, each node's parent, by default itself (so a root is its own parent)
-        parent = np.arange(n_nodes + n_trees)
-        if n_trees > 1:
-            parent -= np.arange(1, n_trees + 1).repeat(size + 1)
-        else:
-            parent -= 1
-        parent[keys[0]] = node  # the leaves' writes land on the null keys, never read
-        parent[keys[1]] = node  # (two 1-d writes: faster than one broadcast write)
-        _check_depth(parent[local + shift], start)  # by node
+        _check_depth(_parents(keys, size, n_nodes, n_trees)[local + shift], start)  # by node
+
+
+def _check_numbers(floats: np.ndarray, n_nodes: int) -> None:
+    """Thresholds finite; counts finite and >= 0."""
+    if _count(_isfinite(floats)) != floats.shape[0]:
+        if _count(_isfinite(floats[:n_nodes])) != n_nodes:
+            raise DecodeError("invalid", "thresholds must be finite")
+        raise DecodeError("invalid", "counts must be finite and >= 0")
+    if floats.shape[0] > n_nodes and _min(floats[n_nodes:]) < 0.0:
+        raise DecodeError("invalid", "counts must be finite and >= 0")
+
+
+def _check_features(feature: np.ndarray, n_features: list[int], size: np.ndarray | None) -> None:
+    """Each node's feature -1 (a leaf) or an index into its tree's features."""
+    if _min(feature) < -1:
+        raise DecodeError("invalid", "feature index out of range")
+    if min(n_features) == max(n_features):
+        out_of_range = _max(feature) >= n_features[0]
+    else:
+        out_of_range = _count(feature >= np.array(n_features).repeat(size))
+    if out_of_range:
+        raise DecodeError("invalid", "feature index out of range")
+
+
+def _layout(sizes: list[int], size: np.ndarray | None, n_nodes: int) -> tuple[Any, Any, Any, Any]:
+    """Per node its tree's root and its index in its tree, then the link keys' shift per node
+    and each tree's null key. Link keys: node c of tree t -> start_t + t + 1 + c, so a leaf's -1
+    goes to start_t + t, the tree's "null" key, and key - (t + 1) is the node's global index."""
+    node = np.arange(n_nodes)  # global index of each node
+    if size is None:
+        return 0, node, 1, 0
+    starts = list(itertools.accumulate(sizes, initial=0))[:-1]
+    first_keys = np.array([s + t + 1 for t, s in enumerate(starts)])
+    start = np.array(starts).repeat(size)  # each node's tree's root
+    return start, node - start, first_keys.repeat(size), first_keys - 1
+
+
+def _check_children(
+    children: np.ndarray, local: np.ndarray, internal: np.ndarray, n_leaves: int,
+    size: np.ndarray | None,
+) -> None:  # fmt: skip
+    """Rules (1) to (3): children after their parent, -1 exactly at leaves, inside their tree."""
+    # (1) both children after their parent (c > i >= 0) at exactly the internal nodes; at a leaf
+    # both are <= its index, and (2) leaves them no value but -1: there must be 2 * leaves -1s
+    # (none at internal nodes, by (1))
+    if _count((children > local) != internal):
+        raise DecodeError("invalid", "every child index must be after its parent's and < n")
+    if _count(children == -1) != 2 * n_leaves:
+        raise DecodeError("invalid", "a leaf has feature == left == right == -1, others have none")
+    # (3) children inside their tree
+    if size is None:
+        beyond = _max(children, axis=None) >= local.shape[0]
+    else:
+        beyond = _count(children >= size.repeat(size))
+    if beyond:
+        raise DecodeError("invalid", "every child index must be after its parent's and < n")
+
+
+def _parents(keys: np.ndarray, size: np.ndarray | None, n_nodes: int, n_trees: int) -> np.ndarray:
+    """By link key, each node's parent, by default itself (so a root is its own parent)."""
+    parent = np.arange(n_nodes + n_trees)
+    if size is not None:
+        parent -= np.arange(1, n_trees + 1).repeat(size + 1)
+    else:
+        parent -= 1
+    node = np.arange(n_nodes)
+    parent[keys[0]] = node  # the leaves' writes land on the null keys, never read
+    parent[keys[1]] = node  # (two 1-d writes: faster than one broadcast write)
+    return parent
 
 
 def _check_depth(parent: np.ndarray, root: np.ndarray | int) -> None:

@@ -13,7 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 ROOT = "swarm"
-#: Channels a message travels on; each agent puts on ``swarm/<swarm_id>/<channel>/<agent_id>``.
+#: Channels a message travels on, one per message kind (the codec's ``KINDS`` are these); each
+#: agent puts on ``swarm/<swarm_id>/<channel>/<agent_id>``.
 CHANNELS = ("trees", "pose", "clock", "bye")
 TREES = "trees"
 ALIVE = "alive"  # liveliness tokens (membership)

@@ -9,6 +9,9 @@ Per agent ``A`` of swarm ``S`` (see :mod:`swarm.exchange.keys`):
   verified (a token carries no signature: anyone can declare one under any id), and leaves when
   its token goes (killed processes included) or when it says a signed goodbye; when a token
   appears the mesh repeats its own clock, so that the newcomer hears a signed message at once;
+- names in each clock tick the sim time of its own latest tree bundle, and counts a peer's tick
+  only once it holds the bundle that tick names: a peer's clock past a share instant then means
+  its bundle of that instant is here, whatever overtook what on the way;
 - answers queries on ``swarm/S/best/A`` with its last bundle, and queries ``swarm/S/best/*`` at
   start and ``swarm/S/best/P`` whenever a peer P joins, so that a late joiner catches up at once.
 
@@ -34,6 +37,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import math
 import threading
 import time
 from collections import Counter, deque
@@ -94,6 +98,9 @@ class Mesh:
         self._events: deque[tuple[str, str]] = deque(maxlen=MAX_EVENTS)
         self._to_query: list[str] = []
         self._clocks: dict[str, float] = {}
+        self._held: dict[str, float] = {}  # per peer, the sim time of its latest bundle decoded
+        self._unheld: dict[str, tuple[float, float]] = {}  # (clock, bundle it names) not held
+        self._best_time: float | None = None  # the sim time of our latest bundle
         self._poses: dict[str, tuple[float, float, float, float]] = {}
         self._bundles: deque[tuple[str, str, bytes]] = deque()  # raw, decoded in take_trees
         self._offers: list[dict[str, Any]] = []
@@ -209,6 +216,8 @@ class Mesh:
             self._events.append(("left", agent))
             self._clocks.pop(agent, None)
             self._poses.pop(agent, None)
+            self._held.pop(agent, None)
+            self._unheld.pop(agent, None)
         self._inbox.forget(agent)
 
     # ---------------------------------------------------------------------------- caller's thread
@@ -290,12 +299,35 @@ class Mesh:
             for offer in message.offers:
                 offer["sim_time"] = message.sim_time
                 self._offers.append(offer)
+            self._hold(sender, message.sim_time)
         elif message.kind == "clock":
-            self._clocks[sender] = message.sim_time
+            self._tick(sender, message.sim_time, message.bundle)
         elif message.kind == "pose":
             self._poses[sender] = (message.sim_time, *message.pose)  # type: ignore[misc]
         self._vouch(sender)
         self._inbox.count("decoded")
+
+    def _hold(self, sender: str, sim_time: float) -> None:
+        """A bundle of ``sender`` at ``sim_time`` is decoded: a tick that waited for it counts."""
+        self._held[sender] = max(sim_time, self._held.get(sender, sim_time))
+        waiting = self._unheld.get(sender)
+        if waiting is not None and waiting[1] <= self._held[sender]:
+            self._unheld.pop(sender, None)
+            self._clocks[sender] = waiting[0]
+
+    def _tick(self, sender: str, sim_time: float, bundle: float | None) -> None:
+        """A clock tick counts once the bundle it names is held; until then the newest waits."""
+        if bundle is None or bundle <= self._held.get(sender, -math.inf):
+            self._unheld.pop(sender, None)
+            self._clocks[sender] = sim_time
+        else:
+            self._unheld[sender] = (sim_time, bundle)
+
+    def _decode_bundles(self) -> None:
+        """Decode the bundles set aside (their offers wait in ``_offers`` for take_trees)."""
+        bundles, self._bundles = self._bundles, deque()
+        for channel, sender, data in bundles:
+            self._receive(channel, sender, data)
 
     def _next_seq(self) -> int:
         return next(self._seq)
@@ -325,27 +357,30 @@ class Mesh:
             return
         data = codec.encode_trees(self.agent_id, self._next_seq(), sim_time, offers, self._sign)
         self._best = data
-        self._sim_time = sim_time
+        self._best_time = self._sim_time = sim_time
         self._put("trees", data)
 
     def take_trees(self) -> list[dict[str, Any]]:
         """Offers received since the last call, oldest first; each has ``sender`` and ``sim_time``
         (the sender's sim time when it published the bundle)."""
         self._pump()
-        bundles, self._bundles = self._bundles, deque()
-        for channel, sender, data in bundles:
-            self._receive(channel, sender, data)
+        self._decode_bundles()
         offers, self._offers = self._offers, []
         return offers
 
     def publish_clock(self, sim_time: float) -> None:
         self._sim_time = sim_time
-        data = codec.encode_clock(self.agent_id, self._next_seq(), sim_time, self._sign)
+        data = codec.encode_clock(
+            self.agent_id, self._next_seq(), sim_time, self._sign, bundle=self._best_time
+        )
         self._put("clock", data)
 
     def peer_clocks(self) -> dict[str, float]:
-        """Last sim time heard from each live peer."""
+        """Last sim time heard from each live peer (a tick that names a bundle not yet here
+        does not count yet: the bundles set aside are decoded to see)."""
         self._pump()
+        if self._unheld:
+            self._decode_bundles()
         with self._lock:
             return {p: t for p, t in self._clocks.items() if p in self._members}
 

@@ -30,7 +30,7 @@ def test_trial_across_three_hosts_matches_one_host(testbed, tmp_path):
     assert sorted(records) == [0, 1]
     for r in records.values():
         assert r["status"] in ENDED and r["trees_received"] > 0, r
-        assert r["peer_waits"] == 0
+        assert r["determinism"]["kept"]
 
     started = time.monotonic()
     out = tmp_path / "one-host"
@@ -108,7 +108,7 @@ def test_partition_the_cut_agent_carries_on_and_catches_up(testbed):
     testbed.wait(90)
     records = testbed.records()
     for r in records.values():
-        assert r["status"] in ENDED and r["peer_waits"] == 0, r
+        assert r["status"] in ENDED and r["determinism"]["kept"], r
     seen = records[1]["peers"]["robot0"]
     figures(link_down_to_left=round(left - cut, 2), heal_to_rejoin=round(rejoined - heal, 2),
             left_at=left_at, back_at=back_at, robot1_saw_robot0=seen,

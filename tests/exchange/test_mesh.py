@@ -207,3 +207,35 @@ def test_two_meshes_in_one_process_see_each_other_and_goodbye_removes_at_once():
         while "b" in a.peers() and time.monotonic() < deadline:
             time.sleep(0.01)
         assert a.take_events() == [("left", "b")] and a.peer_clocks() == {}
+
+
+def test_a_clock_counts_only_once_the_bundle_it_names_is_here():
+    plan = local_endpoints(2)
+    configs = [MeshConfig(swarm_id="named", agent_id=i, listen=[p.listen], connect=p.connect)
+               for i, p in zip("ab", plan, strict=True)]  # fmt: skip
+    roster, keys = generate("ab")
+    with Mesh(configs[0], keys["a"], roster) as a, Mesh(configs[1], keys["b"], roster) as b:
+        deadline = time.monotonic() + 10
+        while [a.peers(), b.peers()] != [{"b"}, {"a"}] and time.monotonic() < deadline:
+            time.sleep(0.01)
+        b.publish_clock(1.0)  # names no bundle: counts at once
+        while a.peer_clocks().get("b") != 1.0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert a.peer_clocks() == {"b": 1.0}
+        offers = random_offers(np.random.default_rng(0), n_trees=1, n_nodes=5, origin="b")
+        b.publish_trees(offers, 2.0)
+        b.publish_clock(2.5)  # names the bundle of 2.0
+        while a.peer_clocks().get("b") != 2.5 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        # counted, so the bundle is here (decoded, waiting for take_trees)
+        assert [o["sim_time"] for o in a.take_trees()] == [2.0]
+        b._best_time = 4.0  # a tick naming a bundle that never comes: a's clock of b stays
+        b.publish_clock(4.5)
+        b.publish_pose(4.5, 0.0, 0.0, 0.0)  # sent after the clock, so heard after it
+        while "b" not in a.peer_poses() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert a.peer_clocks() == {"b": 2.5}
+        b.publish_trees(offers, 4.0)
+        while a.peer_clocks().get("b") != 4.5 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert a.peer_clocks() == {"b": 4.5}
