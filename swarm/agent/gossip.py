@@ -15,7 +15,8 @@ import time as wallclock
 from collections.abc import Callable
 from typing import Any, Protocol
 
-RETICK_WALL = 0.05  # wall seconds between repeats of its clock while it waits for peers
+RETICK_WALL = 1.0  # wall seconds between repeats of its clock while it waits (a safety net:
+#                    the mesh answers a newcomer's token with its clock at once)
 EPSILON = 1e-6  # sim seconds: sums of control periods that should meet differ in their last bits
 
 
@@ -56,7 +57,8 @@ class Lockstep:
     ``lag_bound`` ahead of the slowest peer it holds to, and meets every one at each share
     instant (:meth:`meet`), so that what it adopts and when depends on seeds, not machine speed.
     A peer that leaves stops counting. One that stays but whose clock stands still for
-    ``peer_grace`` wall seconds while it holds this robot back is *released*: it holds nothing
+    ``peer_grace`` wall seconds while it holds this robot back (``startup_grace`` while it has not
+    moved once since it was first heard: starting a robot is slow) is *released*: it holds nothing
     back until its clock is within ``lag_bound`` again, and the run has lost its determinism
     (:attr:`events` say which peer, when and why). A peer first heard more than ``lag_bound``
     behind (one that came back) is released the same way, so that it catches up without
@@ -70,6 +72,7 @@ class Lockstep:
         lag_bound: float,
         clock_period: float,
         peer_grace: float,
+        startup_grace: float = 0.0,
         on_change: Callable[[str, str, float], None] = lambda peer, change, t: None,
         stopped: Callable[[], bool] = lambda: False,
     ) -> None:
@@ -77,6 +80,8 @@ class Lockstep:
         self.lag_bound = lag_bound
         self.clock_period = clock_period
         self.peer_grace = peer_grace
+        self.startup_grace = max(startup_grace, peer_grace)
+        self._started: set[str] = set()  # peers whose clock moved since first heard
         self.on_change = on_change
         self.stopped = stopped
         self.members: set[str] = set()
@@ -84,6 +89,7 @@ class Lockstep:
         self.events: list[dict[str, Any]] = []  # peers released and back, in order
         self._released: set[str] = set()
         self._moved: dict[str, tuple[float | None, float]] = {}  # peer: (clock, wall when set)
+        self._polled = wallclock.monotonic()  # when it last looked at its peers' clocks
         self._next_tick = 0.0
 
     @property
@@ -139,9 +145,10 @@ class Lockstep:
             if not waiting_for or self.stopped():
                 return
             for peer in waiting_for:
-                if now - self._moved[peer][1] > self.peer_grace:
+                grace = self.peer_grace if peer in self._started else self.startup_grace
+                if now - self._moved[peer][1] > grace:
                     self._release(peer, t, f"its clock stood at {clocks.get(peer)} for "
-                                           f"{self.peer_grace:g} wall s")
+                                           f"{grace:g} wall s")
             if now >= next_tick:
                 self.gossip.publish_clock(t)
                 next_tick = now + RETICK_WALL
@@ -149,13 +156,20 @@ class Lockstep:
 
     def _watch(self, clocks: dict[str, float], t: float, now: float) -> None:
         """Note when each member's clock last moved; release one first heard far behind, and
-        hold to a released one again once it is within ``lag_bound``."""
+        hold to a released one again once it is within ``lag_bound``. After a pause of its own
+        (stopped, or starved of CPU) longer than the grace, every clock counts as just moved: it
+        was this robot that stood still."""
+        if now - self._polled > self.peer_grace:
+            self._moved = {peer: (clock, now) for peer, (clock, _) in self._moved.items()}
+        self._polled = now
         for peer in self.members:
             clock = clocks.get(peer)
             seen = self._moved.get(peer)
             if seen is not None and seen[0] == clock:
                 continue
             self._moved[peer] = (clock, now)
+            if seen is not None and seen[0] is not None:
+                self._started.add(peer)
             if clock is None:
                 continue
             behind = clock < t - self.lag_bound
@@ -179,5 +193,6 @@ class Lockstep:
                 self.on_change(peer, change, t)
                 if change == "left":
                     self._moved.pop(peer, None)
+                    self._started.discard(peer)
                     self._released.discard(peer)
         self.members = set(members)

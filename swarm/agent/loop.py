@@ -130,7 +130,8 @@ class Agent:
         self._pending: list[dict[str, Any]] = []
         self.lockstep = None if self.gossip is None else Lockstep(
             self.gossip, cfg.lag_bound, cfg.clock_period, cfg.peer_grace,
-            on_change=self._membership_changed, stopped=lambda: self._stop)
+            startup_grace=cfg.startup_wait, on_change=self._membership_changed,
+            stopped=lambda: self._stop)
         self._init_loop()
         self._stop = False
 
