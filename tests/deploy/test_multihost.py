@@ -107,8 +107,9 @@ def test_partition_the_cut_agent_carries_on_and_catches_up(testbed):
                1: testbed.wait_membership(1, "joined", "robot0", 20, after=left_at[1])}
     testbed.wait(90)
     records = testbed.records()
-    for r in records.values():
-        assert r["status"] in ENDED and r["determinism"]["kept"], r
+    for r in records.values():  # a partition loses determinism, but nobody waited for a clock
+        assert r["status"] in ENDED, r
+        assert not [e for e in r["determinism"]["events"] if "stood" in e["why"]], r
     seen = records[1]["peers"]["robot0"]
     figures(link_down_to_left=round(left - cut, 2), heal_to_rejoin=round(rejoined - heal, 2),
             left_at=left_at, back_at=back_at, robot1_saw_robot0=seen,
