@@ -17,6 +17,12 @@ over the first 100 and 300 samples of the terrain stream, mean of 5 terrain seed
 agent learns from only a few hundred samples, a few per control tick); then the forest's traced
 memory at every 50k samples of a long SEA stream. Figures depend on the machine and its load:
 compare the columns of one run, not runs.
+
+The forest runs with its defaults but one (:data:`STREAM_PARAMS`): every tree votes, as a user
+would choose for a general stream. The default (the fittest half votes) is the robot agent's,
+which learns from a few hundred samples and meets adopted trees; there the weakest half are
+newborn or foreign trees. On the four streams here, all 20 voting was more accurate than the
+half on each stream, in both learn_one and learn_many (measured with n_voters 5, 10 and 20).
 """
 
 from __future__ import annotations
@@ -71,6 +77,14 @@ def terrain(n: int, seed: int = 3):
     ]
 
 
+STREAM_PARAMS = {"n_voters": 20}  # every tree of the (default) 20 votes: see the docstring
+
+
+def ef():
+    """The forest as this benchmark runs it."""
+    return EvolutionaryForest(seed=0, **STREAM_PARAMS)
+
+
 CHUNK = 1024  # samples each learner takes in turn (all learners see the machine's same load)
 
 
@@ -111,12 +125,12 @@ def run_batch(model, data, X, y, hits=None, batch=32):
 def early_accuracy(n_seeds: int = 5, marks=(100, 300)) -> None:
     """Prequential accuracy over the first samples of the terrain stream, mean over seeds."""
     learners = {
-        "EF learn_one": (lambda: EvolutionaryForest(seed=0), run_one),
+        "EF learn_one": (ef, run_one),
         "EF learn_many(4)": (
-            lambda: EvolutionaryForest(seed=0),
+            ef,
             lambda m, d, X, y, hits: run_batch(m, d, X, y, hits, batch=4),
         ),
-        "EF learn_many(32)": (lambda: EvolutionaryForest(seed=0), run_batch),
+        "EF learn_many(32)": (ef, run_batch),
         "ARF(10)": (lambda: forest.ARFClassifier(n_models=10, seed=0), run_one),
     }
     if terrain(10) is None:
@@ -165,8 +179,8 @@ def compare(args) -> None:
         streams[f"terrain bands {args.terrain // 1000}k"] = t
 
     learners = {
-        "EF learn_one": (lambda: EvolutionaryForest(seed=0), run_one),
-        "EF learn_many(32)": (lambda: EvolutionaryForest(seed=0), run_batch),
+        "EF learn_one": (ef, run_one),
+        "EF learn_many(32)": (ef, run_batch),
         "ARF(10)": (lambda: forest.ARFClassifier(n_models=10, seed=0), run_one),
         "HoeffdingTree": (lambda: tree.HoeffdingTreeClassifier(), run_one),
     }
@@ -228,7 +242,7 @@ def long_memory(n: int) -> None:
         data = sea_drift(n, seed=11)
         X = np.array([[x[k] for k in sorted(x)] for x, _ in data], dtype=float)
         y = np.array([v for _, v in data])
-        model = EvolutionaryForest(seed=0)
+        model = ef()
         tracemalloc.start()
         marks = {}
         t0 = time.perf_counter()

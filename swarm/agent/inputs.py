@@ -41,6 +41,9 @@ def check_label(label: Any) -> Any:
 
 def encode_labels(y: Any, classes: list | None = None) -> tuple[list, np.ndarray]:
     """Labels ``y`` as indices into ``classes`` (sorted unique labels when not given)."""
+    known = _known_numbers(y, classes)
+    if known is not None:
+        return list(classes), known
     if isinstance(y, np.ndarray) and y.dtype.kind in "iuf" and y.ndim == 1:
         if y.dtype.kind == "f" and not np.isfinite(y).all():
             raise ValueError("float labels must be finite")
@@ -63,3 +66,17 @@ def encode_labels(y: Any, classes: list | None = None) -> tuple[list, np.ndarray
             classes.append(v)
     remap = np.array([index[v] for v in found], dtype=np.int64)
     return classes, remap[inv] if len(found) else inv.astype(np.int64)
+
+
+def _known_numbers(y: Any, classes: list | None) -> np.ndarray | None:
+    """The indices of numeric labels ``y`` if each equals one of a few numeric ``classes``
+    (a learner's usual batch, where ``np.unique`` costs more than the learning of a row), else
+    None: the general path then checks and adds them."""
+    if (classes is None or not 0 < len(classes) <= 8 or not isinstance(y, np.ndarray)
+            or y.ndim != 1 or y.dtype.kind not in "iuf"
+            or not all(type(c) is int or type(c) is float for c in classes)):
+        return None
+    index = np.full(y.shape, -1, dtype=np.int64)
+    for i, c in enumerate(classes):
+        index[y == c] = i
+    return index if (index >= 0).all() else None

@@ -878,11 +878,13 @@ def _remember(ring, ringX, ringy, X, y):
 # ------------------------------------------------------------------------------ warming
 def warm() -> float:
     """Compile every kernel (the first time on a machine: numba keeps them in ``__pycache__``)
-    or load them (every later process), by running a small forest through all of its paths;
-    returns the seconds it took. ``python -m swarm.agent.kernels`` prints it."""
+    or load them (every later process), by running a small forest through all of its paths and
+    the planner's A* (:mod:`swarm.agent.planner`, compiled with :data:`jit` too) once; returns
+    the seconds it took. ``python -m swarm.agent.kernels`` prints it."""
     import time
 
     from swarm.agent.forest import EvolutionaryForest
+    from swarm.agent.planner import a_star
 
     start = time.perf_counter()
     rng = np.random.default_rng(0)
@@ -899,6 +901,7 @@ def warm() -> float:
     member = sender.fittest(1)[0]
     forest.adopt(member.tree.to_dict(), "warm", member.samples)
     forest.predict_proba_many(X)
+    a_star(np.ones((3, 3)), (0, 0), (2, 2))
     return time.perf_counter() - start
 
 

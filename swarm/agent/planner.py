@@ -15,11 +15,11 @@ belief is optimistic (every cell Kp = 1). A :class:`Planner` plans, costs and re
 from __future__ import annotations
 
 import heapq
-import math
 from typing import Protocol
 
 import numpy as np
 
+from swarm.agent.kernels import jit
 from swarm.world.grid import MOVES, SQRT2, dilate, path_cost
 
 Cell = tuple[int, int]
@@ -126,35 +126,57 @@ def a_star(cost: np.ndarray, start: Cell, goal: Cell) -> list[Cell]:
     # flat indices into the grid padded with a ring of wall: no bounds checks, and ties in the
     # heap break in the same (row, col) order as tuples would
     width = cols + 2
-    costs = np.pad(c, 1).ravel().tolist()
-    walls = np.pad(~free, 1, constant_values=True).ravel().tolist()
-    steps = [(dr * width + dq, dr * width, dq, length) for dr, dq, length in MOVES]
-    source, target = (sr + 1) * width + sc + 1, (gr + 1) * width + gc + 1
-    best = [math.inf] * len(costs)
+    path = _search(np.pad(c, 1).ravel(), np.pad(~free, 1, constant_values=True).ravel(),
+                   _STEPS[0] * width + _STEPS[1], _STEPS[0] * width, _STEPS[1], _LENGTHS,
+                   (sr + 1) * width + sc + 1, (gr + 1) * width + gc + 1,
+                   _octile(rows + 2, width, goal, floor))
+    if path.size == 0:
+        raise NoPath(f"no path from {start} to {goal} through cells believed passable")
+    return [(i // width - 1, i % width - 1) for i in path.tolist()]
+
+
+_STEPS = np.array([[dr for dr, _, _ in MOVES], [dq for _, dq, _ in MOVES]], dtype=np.int64)
+_LENGTHS = np.array([length for _, _, length in MOVES])
+
+
+@jit
+def _search(costs, walls, offsets, downs, acrosses, lengths, source, target, heuristic):
+    """A* on the flat padded grid: the cells of the cheapest path from ``source`` to
+    ``target`` (empty if there is none). A step costs its length times the mean cost of its
+    two cells; a diagonal step may not cut a wall's corner. Compiled: Python's heapq did the
+    same pops in the same order, a few times slower."""
+    best = np.full(costs.size, np.inf)
     best[source] = 0.0
-    parent = [-1] * len(costs)
+    parent = np.full(costs.size, -1, np.int64)
     frontier = [(0.0, 0.0, source)]
-    heuristic = _octile(rows + 2, width, goal, floor)
-    while frontier:
+    while len(frontier):
         _, g, here = heapq.heappop(frontier)
         if here == target:
-            path = [here]
-            while parent[path[-1]] >= 0:
-                path.append(parent[path[-1]])
-            return [(i // width - 1, i % width - 1) for i in reversed(path)]
+            n = 1
+            while parent[here] >= 0:
+                here = parent[here]
+                n += 1
+            path = np.empty(n, np.int64)
+            here = target
+            for i in range(n - 1, -1, -1):
+                path[i] = here
+                here = parent[here]
+            return path
         if g > best[here]:
             continue
         here_cost = costs[here]
-        for offset, down, across, length in steps:
-            there = here + offset
-            if walls[there] or (down and across and (walls[here + across] or walls[here + down])):
+        for s in range(offsets.size):
+            there = here + offsets[s]
+            down, across = downs[s], acrosses[s]
+            if walls[there] or (down != 0 and across != 0
+                                and (walls[here + across] or walls[here + down])):
                 continue
-            ng = g + length * 0.5 * (here_cost + costs[there])
+            ng = g + lengths[s] * 0.5 * (here_cost + costs[there])
             if ng < best[there]:
                 best[there] = ng
                 parent[there] = here
                 heapq.heappush(frontier, (ng + heuristic[there], ng, there))
-    raise NoPath(f"no path from {start} to {goal} through cells believed passable")
+    return np.empty(0, np.int64)
 
 
 def _octile(rows: int, width: int, goal: Cell, floor: float) -> list[float]:
@@ -162,4 +184,4 @@ def _octile(rows: int, width: int, goal: Cell, floor: float) -> list[float]:
     padded grid (``rows`` x ``width``, flat)."""
     dy, dx = np.abs(np.arange(rows) - 1 - goal[0]), np.abs(np.arange(width) - 1 - goal[1])
     far, near = np.maximum.outer(dy, dx), np.minimum.outer(dy, dx)
-    return (floor * (far + (SQRT2 - 1.0) * near)).ravel().tolist()
+    return (floor * (far + (SQRT2 - 1.0) * near)).ravel()
