@@ -293,8 +293,9 @@ def _agent(args: argparse.Namespace, output: _Output) -> int:
         agent = Agent(cfg, world, gossip=mesh, recorder=recorder, out_dir=out,
                       resume=args.resume, expect_peers=args.expect_peers, progress=output.line)
         if args.resume:
-            print(f"resumed the forest of {out / agent_id}.forest: {agent.forest.n_seen} "
-                  f"samples seen", file=sys.stderr, flush=True)
+            print(f"resumed {out / agent_id}.ckpt at sim {agent.record.sim_time:.2f} s, "
+                  f"goal {len(agent.record.goal_times)}/{agent.record.goals}",
+                  file=sys.stderr, flush=True)
         record = agent.run()
     except CheckpointError as exc:
         raise CliError(f"--resume: {exc}") from None
@@ -308,16 +309,16 @@ def _agent(args: argparse.Namespace, output: _Output) -> int:
 
 
 def _check_resume(cfg, out: Path, robots) -> None:
-    """Refuse ``--resume`` before anything starts where a learning robot's forest checkpoint is
-    missing or bad (a robot that does not learn has none: it has nothing to resume)."""
+    """Refuse ``--resume`` before anything starts where a robot's checkpoint is missing or bad:
+    a folder without one is not a run to go on with, and starting fresh there would pass for
+    a resume."""
     from swarm.agent import checkpoint
-    from swarm.agent.forest import EvolutionaryForest
+    from swarm.agent.loop import check_state
 
-    if not cfg.how.learns:
-        return
     for robot in robots:
         try:
-            checkpoint.restore(checkpoint.forest_path(out, robot), EvolutionaryForest.from_state)
+            checkpoint.restore(checkpoint.robot_path(out, robot),
+                               lambda state: check_state(state, cfg.how.learns))
         except checkpoint.CheckpointError as exc:
             raise CliError(f"--resume: {exc}") from None
 

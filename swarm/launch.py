@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from swarm.agent.checkpoint import forest_path
+from swarm.agent.checkpoint import robot_path
 from swarm.agent.kernels import warm
 from swarm.exchange.config import local_endpoints
 from swarm.exchange.credentials import ROSTER, provision
@@ -188,13 +188,13 @@ def _restartable(agent: AgentProcess, out: Path) -> bool:
 
 
 def _restart(agent: AgentProcess, agents: list[AgentProcess], out: Path) -> None:
-    """Start a crashed agent again, from its forest checkpoint if it has one, expecting only
+    """Start a crashed agent again, from its checkpoint if it has one, expecting only
     the peers that are still running (those that ended will not come back)."""
     agent.runs.append({"exit_code": agent.proc.returncode, "reason": agent.error,
                        "sim_time": agent.last.get("t", 0.0)})
     live = sum(1 for a in agents if a is not agent and a.proc.poll() is None)
     extra = ["--expect-peers", str(live)]
-    if forest_path(out, agent.robot).exists():
+    if robot_path(out, agent.robot).exists():
         extra.append("--resume")
     agent.start(extra)
 

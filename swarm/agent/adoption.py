@@ -28,6 +28,15 @@ class AdoptionQuota:
             self._instant, self._spent = t, {}
         return self._spent.get(origin, 0) < self.per_share
 
+    def state(self) -> dict:
+        """The current instant and what was spent in it (for a checkpoint)."""
+        return {"instant": self._instant, "spent": dict(self._spent)}
+
+    def load_state(self, state: dict) -> None:
+        instant = state["instant"]
+        self._instant = None if instant is None else float(instant)
+        self._spent = {str(k): int(v) for k, v in state["spent"].items()}
+
     def spend(self, origin: str, t: float) -> None:
         """Count a tree of ``origin`` adopted at ``t``."""
         self.allows(origin, t)

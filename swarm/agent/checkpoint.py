@@ -1,12 +1,13 @@
-"""Save and restore a learner's state: msgpack with numpy arrays as typed binaries, behind a
-versioned, checksummed header, written atomically (:func:`swarm.files.write_atomic`).
+"""Save and restore a robot's state (its forest, world and loop): msgpack with numpy arrays as
+typed binaries, behind a versioned, checksummed header, written atomically
+(:func:`swarm.files.write_atomic`).
 
 A file is ``MAGIC``, the format version, the payload's length and its BLAKE2b-256 digest, then
 the payload. Anything else (cut short, bit-flipped, another version, valid msgpack of the wrong
 shape) is refused with a :class:`CheckpointError` of one line naming the file, never loaded.
 
 >>> import numpy as np, tempfile, pathlib
->>> path = pathlib.Path(tempfile.mkdtemp()) / "forest.ckpt"
+>>> path = pathlib.Path(tempfile.mkdtemp()) / "robot0.ckpt"
 >>> save(path, {"w": np.arange(3, dtype=np.int32), "name": "f"})
 >>> restored = load(path)
 >>> restored["w"].tolist(), restored["w"].dtype.name, restored["name"]
@@ -15,7 +16,7 @@ shape) is refused with a :class:`CheckpointError` of one line naming the file, n
 >>> load(path)  # doctest: +ELLIPSIS
 Traceback (most recent call last):
 ...
-swarm.agent.checkpoint.CheckpointError: checkpoint .../forest.ckpt is corrupt: its checksum ...
+swarm.agent.checkpoint.CheckpointError: checkpoint .../robot0.ckpt is corrupt: its checksum ...
 """
 
 from __future__ import annotations
@@ -32,9 +33,10 @@ import numpy as np
 from swarm.files import write_atomic
 
 MAGIC = b"SWARMCKP"
-VERSION = 1
+VERSION = 2                                  # 2: a whole robot (forest, world, loop), not a forest
 _HEADER = struct.Struct(">8sHQ32s")      # magic, version, payload bytes, blake2b-256 of payload
 _ARRAY = "__ndarray__"
+_INT = "__int__"                         # an int beyond 64 bits (a generator's state), as text
 
 T = TypeVar("T")
 
@@ -43,9 +45,9 @@ class CheckpointError(ValueError):
     """A checkpoint file that cannot be read back: the message is one line naming the file."""
 
 
-def forest_path(out_dir: str | Path, robot: int) -> Path:
-    """Where robot ``robot`` of a run keeps its forest checkpoint."""
-    return Path(out_dir) / f"robot{robot}.forest"
+def robot_path(out_dir: str | Path, robot: int) -> Path:
+    """Where robot ``robot`` of a run keeps its checkpoint (all it needs to go on)."""
+    return Path(out_dir) / f"robot{robot}.ckpt"
 
 
 def save(path: str | Path, state: dict[str, Any]) -> None:
@@ -121,10 +123,14 @@ def _encode(obj: Any) -> Any:
         return obj.item()
     if isinstance(obj, tuple | set | frozenset):
         return list(obj)
+    if isinstance(obj, int):
+        return {_INT: str(obj)}
     raise TypeError(f"cannot checkpoint a {type(obj).__name__}")
 
 
 def _decode(obj: dict) -> Any:
     if obj.get(_ARRAY) is True:
         return np.frombuffer(obj["data"], dtype=np.dtype(obj["dtype"])).reshape(obj["shape"]).copy()
+    if set(obj) == {_INT}:
+        return int(obj[_INT])
     return obj

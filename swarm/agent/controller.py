@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -51,6 +52,20 @@ class PathFollower:
         self._index = 0
         self.off_path = 0.0
         self._turning = False
+
+    def state(self) -> dict[str, Any]:
+        """Where it is along its path, as plain data (for a checkpoint)."""
+        return {"path": self._path, "index": self._index, "turning": self._turning,
+                "off_path": self.off_path}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        path = state["path"]
+        if path is None:
+            self._path, self._points = None, []
+        else:
+            self.set_path([tuple(p) for p in np.asarray(path, dtype=float).reshape(-1, 2)])
+        self._index, self._turning = int(state["index"]), bool(state["turning"])
+        self.off_path = float(state["off_path"])
 
     def command(self, x: float, y: float, yaw: float) -> tuple[float, float]:
         """Wheel surface speeds (left, right) that steer toward the lookahead point."""
@@ -93,6 +108,10 @@ class PathFollower:
             if math.hypot(px - x, py - y) >= self.lookahead:
                 return px, py
         return self._points[-1]
+
+
+def _floats(values) -> tuple[float, ...]:
+    return tuple(float(v) for v in values)
 
 
 def wrap_angle(angle: float) -> float:
@@ -154,6 +173,20 @@ class Recovery:
 
     def active(self, t: float) -> bool:
         return t < self.until
+
+    def state(self) -> dict[str, Any]:
+        """The escape under way and where it got stuck last, as plain data (for a checkpoint)."""
+        return {"until": self.until, "origin": self.origin, "command": self.command,
+                "escapes": self.escapes, "last_stuck": self.last_stuck,
+                "anchor": self.detector._anchor}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.until, self.escapes = float(state["until"]), int(state["escapes"])
+        self.origin = _floats(state["origin"])
+        self.command = _floats(state["command"])
+        self.last_stuck = None if state["last_stuck"] is None else _floats(state["last_stuck"])
+        anchor = state["anchor"]
+        self.detector._anchor = None if anchor is None else _floats(anchor)
 
     def update(self, t: float, x: float, y: float, yaw: float, bumped: bool,
                command: tuple[float, float]) -> str | None:

@@ -82,6 +82,8 @@ class Record:
     network: dict[str, int] = field(default_factory=dict)
     wall_time: float = 0.0
     status: str = "running"
+    resumed: list[dict[str, Any]] = field(default_factory=list)  # see Agent._resume; in the JSON
+    # only when it resumed, so that a run that never stopped writes the record it always did
 
 
 class Agent:
@@ -111,8 +113,6 @@ class Agent:
         self.learns = cfg.how.learns
         self.forest = EvolutionaryForest(seed=robot_seeds(cfg.seed, cfg.robot)[1],
                                          **cfg.forest_params())
-        if resume:
-            self._resume()
         self.task = self.map.task_for(cfg.robot + 1).with_limits(cfg.goal_radius, cfg.time_limit)
         self.goals = self.task.goals[cfg.robot]
         self.record = Record(robot=cfg.robot, mode=cfg.mode, map=self.map.name, seed=cfg.seed,
@@ -132,6 +132,9 @@ class Agent:
             on_change=self._membership_changed, stopped=lambda: self._stop)
         self._init_loop()
         self._stop = False
+        self._resumed = False
+        if resume:
+            self._resume()
 
     def _init_loop(self) -> None:
         """The loop's state: the goal, the next command, where it was, and its timers."""
@@ -173,13 +176,14 @@ class Agent:
         return self.record
 
     def _run(self) -> None:
-        obs = self.world.reset()
+        obs = self.world.observe() if self._resumed else self.world.reset()
         self._telemetry_terrain()
         if self.lockstep is not None and self.expect_peers > 0:
             self.lockstep.join(self.expect_peers, self.cfg.startup_wait)
-        self._xy = (obs.x, obs.y)
-        self._refresh_belief(obs.time)
-        self._replan(obs, force=True)
+        if not self._resumed:
+            self._xy = (obs.x, obs.y)
+            self._refresh_belief(obs.time)
+            self._replan(obs, force=True)
         paced_from = wallclock.monotonic()
         while (self._goal < len(self.goals) and obs.time < self.task.time_limit
                and not self._stop):
@@ -191,6 +195,7 @@ class Agent:
                                     - wallclock.monotonic()))
             if self._tick(obs):
                 break
+        self._checkpoint()          # where it stopped (SIGTERM too): --resume goes on from here
         self._finish()
 
     def _tick(self, obs) -> bool:
@@ -248,12 +253,12 @@ class Agent:
         t = obs.time
         if self._every["telemetry"].due(t):
             self._telemetry_tick(obs)
-        if self._every["checkpoint"].due(t):
-            self._checkpoint()
         if self._every["progress"].due(t):
             self.progress({"robot": self.cfg.robot, "t": round(t, 1), "goals": self._goal,
                            "of": len(self.goals), "samples": self.record.samples,
                            "adopted": self.record.trees_adopted})
+        if self._every["checkpoint"].due(t):   # last: it holds the whole control period
+            self._checkpoint()
 
     def _finish(self) -> None:
         self.record.finished = self._goal == len(self.goals)
@@ -391,6 +396,9 @@ class Agent:
         if self.learns:
             self._publish(t)
         self.lockstep.meet(t)
+        if self._resumed and "peers_ahead" not in self.record.resumed[-1]:
+            clocks = sorted(self.gossip.peer_clocks().items())
+            self.record.resumed[-1]["peers_ahead"] = {p: round(c - t, 3) for p, c in clocks}
         self._pending += self.gossip.take_trees()
         # adopt what peers sent one share period ago, in an order fixed by the offers: a bundle
         # sent at this very instant may still be on its way while the peer's clock is here, and
@@ -465,20 +473,80 @@ class Agent:
         self._stop = True
 
     def _checkpoint(self) -> None:
+        """Save all the run depends on (:meth:`state_dict`) and the record so far."""
         if self.out_dir is None:
             return
-        if self.learns:
-            checkpoint.save(self._checkpoint_path(), self.forest.state_dict())
+        checkpoint.save(checkpoint.robot_path(self.out_dir, self.cfg.robot), self.state_dict())
         self._save()
 
-    def _checkpoint_path(self) -> Path:
-        return checkpoint.forest_path(self.out_dir, self.cfg.robot)
+    def state_dict(self) -> dict[str, Any]:
+        """The robot at the end of a control period, as plain data: :meth:`load_state` on a new
+        agent of the same config goes on from here as this one would."""
+        lockstep = self.lockstep
+        return {
+            "forest": self.forest.state_dict() if self.learns else None,
+            "world": self.world.get_state(),
+            "record": dict(self.record.__dict__),
+            "loop": {"goal": self._goal, "command": self._command, "xy": self._xy,
+                     "every": {name: e.next for name, e in self._every.items()},
+                     "path": self._path, "blocked": self._blocked, "measured": self._measured,
+                     "believed": self._believed, "knowledge": self._knowledge,
+                     "costs": self._costs},
+            "follower": self._follower.state(),
+            "recovery": self._recovery.state(),
+            "labeler": self._labeler.state(),
+            "sharing": {"seen_trees": sorted(self._seen_trees), "quota": self._quota.state(),
+                        "pending": self._pending},
+            "lockstep": None if lockstep is None else {
+                "members": sorted(lockstep.members), "max_lag": lockstep.max_lag,
+                "peer_waits": lockstep.peer_waits, "next_tick": lockstep._next_tick},
+        }
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        """Take up the run that :meth:`state_dict` saved (a key missing or a value of the wrong
+        shape raises, for :func:`~swarm.agent.checkpoint.restore` to name the file)."""
+        self.forest = check_state(state, self.learns) or self.forest
+        self.world.set_state(state["world"])
+        self.record = Record(**state["record"])
+        self.record.status = "running"
+        loop = state["loop"]
+        self._goal = int(loop["goal"])
+        self._command = tuple(float(v) for v in loop["command"])
+        self._xy = tuple(float(v) for v in loop["xy"])
+        for name, due in loop["every"].items():
+            self._every[name].next = float(due)
+        self._path = [(int(r), int(c)) for r, c in loop["path"]]
+        for name in ("blocked", "measured", "believed", "costs"):
+            value = np.asarray(loop[name], dtype=getattr(self, f"_{name}").dtype)
+            if value.shape != self.map.shape:
+                raise ValueError(f"its {name} cells are {value.shape}, not the map's "
+                                 f"{self.map.shape}")
+            setattr(self, f"_{name}", value)
+        self._knowledge = tuple(loop["knowledge"])
+        self._follower.load_state(state["follower"])
+        self._recovery.load_state(state["recovery"])
+        self._labeler.load_state(state["labeler"])
+        sharing = state["sharing"]
+        self._seen_trees = set(sharing["seen_trees"])
+        self._quota.load_state(sharing["quota"])
+        self._pending = list(sharing["pending"])
+        if self.lockstep is not None and state["lockstep"] is not None:
+            saved = state["lockstep"]
+            self.lockstep.members = set(saved["members"])
+            self.lockstep.max_lag = float(saved["max_lag"])
+            self.lockstep.peer_waits = int(saved["peer_waits"])
+            self.lockstep._next_tick = float(saved["next_tick"])
 
     def _resume(self) -> None:
-        """The saved forest (a robot that does not learn has none); a missing or bad checkpoint
-        is a :class:`~swarm.agent.checkpoint.CheckpointError`."""
-        if self.learns and self.out_dir is not None:
-            self.forest = checkpoint.restore(self._checkpoint_path(), EvolutionaryForest.from_state)
+        """Go on from the saved checkpoint; a missing or bad one is a
+        :class:`~swarm.agent.checkpoint.CheckpointError`. The record notes each resume: the sim
+        time it went on from and, at its first share instant, how far each peer had run on
+        meanwhile (what it adopts from then on differs from a run without the stop by that)."""
+        if self.out_dir is None:
+            raise checkpoint.CheckpointError("--resume needs the run's folder")
+        checkpoint.restore(checkpoint.robot_path(self.out_dir, self.cfg.robot), self.load_state)
+        self.record.resumed.append({"from": round(self.record.sim_time, 3)})
+        self._resumed = True
 
     def _save(self) -> None:
         if self.lockstep is not None:
@@ -486,10 +554,9 @@ class Agent:
             self.record.peer_waits = self.lockstep.peer_waits
         if self.out_dir is None:
             return
-        if self.learns and self.record.status != "running":
-            checkpoint.save(self._checkpoint_path(), self.forest.state_dict())
+        fields = {k: v for k, v in self.record.__dict__.items() if v or k != "resumed"}
         write_atomic(self.out_dir / f"robot{self.cfg.robot}.json",
-                     json.dumps(self.record.__dict__, indent=1).encode())
+                     json.dumps(fields, indent=1).encode())
 
     def _telemetry_terrain(self) -> None:
         self.telemetry.terrain(self.map)
@@ -508,6 +575,20 @@ class Agent:
             fitness = [s["fitness"] for s in stats]
             size = float(np.mean([s["nodes"] for s in stats]))
             self.telemetry.forest(obs.time, max(fitness), float(np.mean(fitness)), size)
+
+
+def check_state(state: dict[str, Any], learns: bool) -> EvolutionaryForest | None:
+    """The saved forest of a robot that ``learns`` (else None); raises (KeyError,
+    ValueError) unless ``state`` has every part of a robot's checkpoint. Cheap enough to check
+    a launch's checkpoints before any robot starts."""
+    for part in ("world", "record", "loop", "follower", "recovery", "labeler", "sharing",
+                 "lockstep"):
+        state[part]
+    if learns:
+        if state["forest"] is None:
+            raise ValueError("it holds no forest, and this robot learns")
+        return EvolutionaryForest.from_state(state["forest"])
+    return None
 
 
 def robot_seeds(seed: int, robot: int) -> tuple[int, int]:

@@ -23,6 +23,8 @@ per visit), so that a robot deep in mud knows it before it has crawled out of th
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from swarm.world.terrain import KP_CLASSES
@@ -78,6 +80,19 @@ class Labeler:
         self._time = 0.0
         self._ratio_time = 0.0
         self._given = False
+
+    _STATE = ("_cell", "_entered", "_last_time", "_command", "_command_since", "_time",
+              "_ratio_time", "_given")
+
+    def state(self) -> dict[str, Any]:
+        """The cell in progress, as plain data (for a checkpoint)."""
+        return {name[1:]: getattr(self, name) for name in self._STATE}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        for name in self._STATE:
+            setattr(self, name, state[name[1:]])
+        if self._cell is not None:
+            self._cell = (int(self._cell[0]), int(self._cell[1]))
 
     def update(self, obs) -> list[tuple[tuple[int, int], float]]:
         """Take one observation; return the samples of the cells completed (left) by it."""

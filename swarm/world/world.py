@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -66,6 +67,7 @@ WALL_DEPTH = 0.1
 HFIELD_PER_CELL = 2
 """Heightfield samples per map cell along each axis (0.25 m apart: wider than a wheel)."""
 RELIEF_SEED = 7
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION  # what a step depends on, for get/set_state
 _INSTABILITY = [
     int(mujoco.mjtWarning.mjWARN_BADQPOS),
     int(mujoco.mjtWarning.mjWARN_BADQVEL),
@@ -256,6 +258,31 @@ class World:
         # settle onto the ground before the first command
         mujoco.mj_step(self.model, self.data, nstep=50)
         self.data.time = 0.0
+        return self.observe()
+
+    def get_state(self) -> dict[str, Any]:
+        """Everything the next :meth:`step` depends on, as plain data: MuJoCo's integration
+        state (time, qpos, qvel, act, ctrl, warm start), the wheels' damping that the ground
+        under the robot set, the last command and the sensor noise's generator."""
+        physics = np.empty(mujoco.mj_stateSize(self.model, _STATE))
+        mujoco.mj_getState(self.model, self.data, physics, _STATE)
+        return {"physics": physics, "damping": self.model.dof_damping[self._dof].copy(),
+                "damped_kp": self._damped_kp, "command": list(self._command),
+                "rng": self.rng.bit_generator.state}
+
+    def set_state(self, state: dict[str, Any]) -> Observation:
+        """Put the world back where :meth:`get_state` found it; stepping on from here gives the
+        same observations as stepping on from there."""
+        physics = np.asarray(state["physics"], dtype=np.float64)
+        if physics.shape != (mujoco.mj_stateSize(self.model, _STATE),):
+            raise ValueError(f"a physics state of {physics.size} numbers does not fit this world")
+        mujoco.mj_setState(self.model, self.data, physics, _STATE)
+        self.model.dof_damping[self._dof] = np.asarray(state["damping"], dtype=np.float64)
+        kp = state["damped_kp"]
+        self._damped_kp = None if kp is None else float(kp)
+        self._command = tuple(float(v) for v in state["command"])
+        self.rng = np.random.default_rng()
+        self.rng.bit_generator.state = state["rng"]
         return self.observe()
 
     def _ground_height(self, x: float, y: float) -> float:
