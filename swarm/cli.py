@@ -199,7 +199,8 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     agent.add_argument("--recording-id", default="", help="rerun recording id (default: swarm id)")
     agent.add_argument("--rerun-connect", default="", metavar="URL",
                        help="also stream telemetry to this viewer (rerun+http://HOST:PORT/proxy)")
-    agent.add_argument("--resume", action="store_true", help="start from the saved forest")
+    agent.add_argument("--resume", action="store_true",
+                       help="go on from the robot's checkpoint in --out")
     agent.add_argument("--parent-pid", type=int, metavar="PID", help="stop (checkpointing, "
                        "the record final) once process PID is no longer this one's parent: "
                        "`swarm launch` passes its own")
@@ -210,7 +211,8 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     launch.add_argument("--swarm-id", help="swarm id (default local)")
     launch.add_argument("--out", help="folder for records, logs, checkpoints")
     launch.add_argument("--rerun", metavar="FILE.rrd", help="save the merged recording here")
-    launch.add_argument("--resume", action="store_true", help="robots start from saved forests")
+    launch.add_argument("--resume", action="store_true",
+                        help="robots go on from their checkpoints in --out")
     launch.add_argument("--restart", choices=("off", "on-failure"), default="off",
                         help="on-failure: start a robot that crashed again, from its "
                         "checkpoint (default off)")

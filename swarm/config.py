@@ -151,7 +151,7 @@ class AgentConfig(_Section):
     share_period: float = 2.0          # sim seconds between tree bundles sent (exchange mode)
     share_trees: int = 1               # how many of its own fittest trees go in a bundle
     lag_bound: float = 1.0             # never run more sim seconds ahead of the slowest live peer
-    checkpoint_period: float = 5.0     # sim seconds between forest checkpoints
+    checkpoint_period: float = 5.0     # sim seconds between a robot's checkpoints (--resume)
     telemetry_period: float = 0.5      # sim seconds between rerun logs
     planner: str = "astar"             # how paths are planned (swarm.agent.planner.PLANNERS)
     # how a robot plans on its belief

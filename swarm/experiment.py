@@ -107,6 +107,7 @@ def run(protocol: Protocol, out: Path, jobs: int | None = None, echo: bool = Tru
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / "protocol.json", json.dumps(asdict(protocol), indent=1).encode())
     results_path = out / "trials.jsonl"
+    _drop_torn(results_path)
     done = {trial_key(r): r for r in load(results_path)}
     todo = [t for t in protocol.trial_list() if trial_key(t) not in done]
     total = len(protocol.trial_list())
@@ -152,6 +153,24 @@ def _progress(record, done, total, ran, to_run, elapsed, failures) -> None:
           f"#{record['trial']:<2d} {record['status']:6s} exploration "
           f"{record['exploration_time']:7.1f} s  (elapsed {elapsed / 60:.1f} min, "
           f"~{left / 60:.1f} min left, {failures} failed)", flush=True)
+
+
+def _drop_torn(path: Path) -> None:
+    """Rewrite the results file without a line torn by a kill mid-append: the next record
+    appended after it would otherwise join it on one unreadable line and be lost."""
+    if not path.exists():
+        return
+    text = path.read_text()
+    kept = [line for line in text.splitlines() if _readable(line)]
+    if text != "".join(line + "\n" for line in kept):
+        write_atomic(path, "".join(line + "\n" for line in kept).encode())
+
+
+def _readable(line: str) -> bool:
+    try:
+        return isinstance(json.loads(line), dict)
+    except ValueError:
+        return False
 
 
 def load(path: Path) -> list[dict[str, Any]]:

@@ -18,7 +18,10 @@ import pytest
 
 from swarm.agent import checkpoint
 from swarm.agent.forest import EvolutionaryForest
-from swarm.config import ROBOT_FOREST
+from swarm.agent.loop import Agent
+from swarm.config import ROBOT_FOREST, AgentConfig
+from swarm.world.maps import load_map
+from swarm.world.world import World
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -76,17 +79,19 @@ CASES = [
 ]
 
 
-def _forest_state() -> dict:
-    """The state of a real robot forest that has learned a little."""
+def _robot_state() -> dict:
+    """The checkpoint of a real solo robot 0 on bands whose forest has learned a little."""
     rng = np.random.default_rng(0)
     X, y = rng.random((60, 4)), rng.choice([1.0, 0.5, 0.1], 60)
-    return EvolutionaryForest(seed=1, **ROBOT_FOREST).learn_many(X, y).state_dict()
+    robot = Agent(AgentConfig(map="bands", mode="solo"), World(load_map("bands"), start=0))
+    robot.forest = EvolutionaryForest(seed=1, **ROBOT_FOREST).learn_many(X, y)
+    return robot.state_dict()
 
 
 def _checkpoints(root: Path) -> None:
     """One folder per damaged checkpoint of robot 0."""
-    state = _forest_state()
-    good = root / "good.forest"
+    state = _robot_state()
+    good = root / "good.ckpt"
     checkpoint.save(good, state)
     data = good.read_bytes()
     flipped = bytearray(data)
@@ -98,12 +103,13 @@ def _checkpoints(root: Path) -> None:
                "random": np.random.default_rng(2).bytes(len(data)), "version": bytes(version)}
     for name, content in damaged.items():
         (root / name).mkdir()
-        (root / name / "robot0.forest").write_bytes(content)
-    no_rng = {k: v for k, v in state.items() if k != "rng"}
-    small = {**state, "res_X": state["res_X"][:, :7]}
+        (root / name / "robot0.ckpt").write_bytes(content)
+    forest = state["forest"]
+    no_rng = {**state, "forest": {k: v for k, v in forest.items() if k != "rng"}}
+    small = {**state, "forest": {**forest, "res_X": forest["res_X"][:, :7]}}
     for name, wrong in (("no-rng", no_rng), ("reservoir", small)):
         (root / name).mkdir()
-        checkpoint.save(root / name / "robot0.forest", wrong)
+        checkpoint.save(root / name / "robot0.ckpt", wrong)
 
 
 def _read_only(path: Path) -> None:
@@ -180,7 +186,7 @@ def test_every_bad_input_is_one_line_and_exit_code_2_before_any_work(workdir):
     # nothing ran: no record, no launch, no trial anywhere under the work folder
     written = [p for p in workdir.rglob("*")
                if p.name.startswith(("robot", "launch.json", "trials.jsonl"))
-               and p.suffix != ".forest"]
+               and p.suffix != ".ckpt"]
     assert not written, written
     assert not (workdir / "m.png").exists()
 
@@ -191,9 +197,9 @@ def test_the_refusals_name_what_was_wrong(workdir):
             if what in ("[forest] k = -3", "--resume: 16 bytes flipped", "agent --connect garbage",
                         "--resume: wrong shape (no 'rng')", "experiment without its extras")}
     assert said["[forest] k = -3"] == "swarm: error: forest.k: must be >= 1, got -3\n"
-    assert "flipped/robot0.forest is corrupt: its checksum does not match" in said[
+    assert "flipped/robot0.ckpt is corrupt: its checksum does not match" in said[
         "--resume: 16 bytes flipped"]
     assert "'garbage' is not <protocol>/<address>" in said["agent --connect garbage"]
-    assert "no-rng/robot0.forest has the wrong shape: missing 'rng'" in said[
+    assert "no-rng/robot0.ckpt has the wrong shape: missing 'rng'" in said[
         "--resume: wrong shape (no 'rng')"]
     assert "needs scipy and matplotlib" in said["experiment without its extras"]

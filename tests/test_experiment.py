@@ -182,3 +182,83 @@ def test_a_stopped_protocol_resumes_where_it_stopped(tmp_path):
                                                           "seed")}, protocol, tmp_path / "alone")
     assert [(r["goal_times"], r["samples"]) for r in alone["per_robot"]] == [
         (r["goal_times"], r["samples"]) for r in stopped["per_robot"]]
+
+
+def _protocol_command(out) -> list[str]:
+    return [sys.executable, "-m", "swarm", "experiment", "--maps", "bands", "--robots", "1",
+            "--modes", "solo", "--trials", "3", "--time-limit", "60", "--jobs", "1",
+            "--out", str(out)]
+
+
+def _until(ready, what: str, timeout: float = 180.0) -> None:
+    end = time.monotonic() + timeout
+    while not ready():
+        assert time.monotonic() < end, what
+        time.sleep(0.05)
+
+
+def _sim_time(path) -> float:
+    try:
+        return json.loads(path.read_text()).get("sim_time", 0.0)
+    except (OSError, ValueError):
+        return 0.0
+
+
+def _ended(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+@pytest.mark.timeout(900)
+def test_a_killed_protocol_resumes_without_losing_or_repeating_a_trial(tmp_path):
+    """`swarm experiment` SIGKILLed in the middle of its second trial (whose agent sees it gone
+    and stops with a final record), then a line torn as a kill in mid-append leaves it: run
+    again, it runs each trial not recorded exactly once, and its records and summary are those
+    of a run never stopped."""
+    out = tmp_path / "killed"
+    results = out / "trials.jsonl"
+    first = subprocess.Popen(_protocol_command(out), stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        _until(lambda: results.exists() and results.read_text().count("\n") == 1,
+               "no trial finished")
+        second = out / "trials" / experiment.trial_key(experiment.Protocol(
+            maps=("bands",), robots=(1,), modes=("solo",), trials=3).trial_list()[1])
+        _until(lambda: _sim_time(second / "robot0.json") >= 10.0, "the second trial never ran")
+        pids = json.loads((second / "launch.json").read_text())["pids"].values()
+        os.kill(first.pid, signal.SIGKILL)
+        first.wait(timeout=30)
+        _until(lambda: all(_ended(pid) for pid in pids), "an agent outlived the experiment", 60)
+    finally:
+        if first.poll() is None:
+            os.killpg(first.pid, signal.SIGKILL)
+    assert json.loads((second / "robot0.json").read_text())["status"] == "terminated"
+    kept = results.read_text().splitlines()
+    assert len(kept) == 1
+    with results.open("a") as f:
+        f.write('{"map": "bands", "robots": 1, "mo')             # torn by a kill mid-append
+    done = subprocess.run(_protocol_command(out), capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert "3 trials, 1 already done, 2 to run" in done.stdout
+    lines = results.read_text().splitlines()
+    assert lines[0] == kept[0] and len(lines) == 3
+    whole = subprocess.run(_protocol_command(tmp_path / "whole"), capture_output=True,
+                           text=True, timeout=600)
+    assert whole.returncode == 0, whole.stderr
+
+    def results_of(folder):
+        records = experiment.load(folder / "trials.jsonl")
+        return sorted(({k: v for k, v in r.items() if k != "wall_time"} for r in records),
+                      key=lambda r: r["trial"])
+
+    resumed, uninterrupted = results_of(out), results_of(tmp_path / "whole")
+    assert [r["trial"] for r in resumed] == [0, 1, 2]
+    assert resumed == uninterrupted
+
+    def table(folder):   # summary.md less its first line, the command (it names the folder)
+        return (folder / "summary.md").read_text().split("\n", 2)[2]
+
+    assert table(out) == table(tmp_path / "whole")

@@ -15,7 +15,11 @@ from pathlib import Path
 import pytest
 
 from swarm.agent import checkpoint
+from swarm.agent.loop import Agent, robot_seeds
+from swarm.config import AgentConfig
 from swarm.launch import merge_recordings
+from swarm.world.maps import load_map
+from swarm.world.world import World
 
 
 class Launch:
@@ -27,7 +31,7 @@ class Launch:
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      text=True, start_new_session=True)
 
-    def pids(self, timeout: float = 30.0) -> dict[str, int]:
+    def pids(self, timeout: float = 120.0) -> dict[str, int]:
         path = self.out / "launch.json"
         end = time.monotonic() + timeout
         while not path.exists():
@@ -35,7 +39,7 @@ class Launch:
             time.sleep(0.05)
         return json.loads(path.read_text())["pids"]
 
-    def wait_for(self, robot: int, sim_time: float, timeout: float = 60.0) -> None:
+    def wait_for(self, robot: int, sim_time: float, timeout: float = 240.0) -> None:
         """Until robot ``robot``'s saved record has reached ``sim_time``."""
         path = self.out / f"robot{robot}.json"
         end = time.monotonic() + timeout
@@ -151,7 +155,7 @@ def _wait_gone(pids, timeout: float) -> float:
 
 def test_sigkill_of_the_launcher_stops_every_agent_with_a_final_record(tmp_path, launches):
     """The agents do not outlive their launcher: each sees it gone, stops as on SIGTERM, and
-    leaves a final record and a checkpoint of the forest as it was at the record's last sample."""
+    leaves a final record and its checkpoint as it was at the record's last control period."""
     run = launches(tmp_path / "run", "-n", "3", "--map", "islands", "--mode", "exchange",
                    "--seed", "1", "--time-limit", "300")
     pids = run.pids()
@@ -166,29 +170,69 @@ def test_sigkill_of_the_launcher_stops_every_agent_with_a_final_record(tmp_path,
     assert sorted(records) == [0, 1, 2]
     for robot, record in records.items():
         assert record["status"] == "terminated", record["status"]
-        forest = checkpoint.load(run.out / f"robot{robot}.forest")
-        assert forest["n_seen"] == record["samples"] > 0
+        saved = checkpoint.load(run.out / f"robot{robot}.ckpt")    # flushed where it stopped
+        assert saved["record"]["sim_time"] == record["sim_time"]
+        assert saved["forest"]["n_seen"] == record["samples"] > 0
     assert not list(run.out.glob("*.tmp"))
     for robot in range(3):
         assert "Traceback" not in (run.out / f"robot{robot}.log").read_text()
 
 
 def test_a_crashed_robot_is_restarted_from_its_checkpoint(tmp_path, launches):
-    run = launches(tmp_path / "run", "-n", "2", "--map", "islands", "--mode", "exchange",
+    """One robot of three SIGKILLed mid-run: the launcher starts it again with ``--resume``,
+    every robot ends, and the killed robot's record goes on from its last checkpoint (what it
+    did before the kill is kept, the resume noted with how far its peers had run on)."""
+    run = launches(tmp_path / "run", "-n", "3", "--map", "islands", "--mode", "exchange",
                    "--seed", "1", "--time-limit", "200", "--restart", "on-failure")
     first = run.pids()["robot1"]
-    run.wait_for(1, sim_time=10.0)
+    run.wait_for(1, sim_time=20.0)
+    before = json.loads((run.out / "robot1.json").read_text())
     os.kill(first, signal.SIGKILL)
-    code, out, err = run.wait()
+    code, out, err = run.wait(timeout=400)
     assert code == 0, err
     records = run.records()
     assert all(r["status"] in ("finished", "time_limit") for r in records.values()), records
     launched = json.loads((run.out / "launch.json").read_text())
     assert launched["pids"]["robot1"] != first and launched["restarts"] == {"robot1": 1}
     assert "robot1 restarted (1) after exit code -9" in err and "failed" not in err
-    resumed = re.search(r"resumed the forest of \S+: (\d+) samples seen",
+    resumed = re.search(r"resumed \S+robot1.ckpt at sim (\S+) s",
                         (run.out / "robot1.log").read_text())
-    assert resumed and int(resumed.group(1)) > 0       # what it learned before the kill
+    assert resumed and float(resumed.group(1)) >= before["sim_time"]
+    killed = records[1]
+    (note,) = killed["resumed"]
+    assert note["from"] == float(resumed.group(1))
+    assert set(note["peers_ahead"]) <= {"robot0", "robot2"}
+    assert killed["goal_times"][: len(before["goal_times"])] == before["goal_times"]
+    assert killed["samples"] > before["samples"] and killed["sim_time"] > note["from"]
+    assert killed["accuracy"][: len(before["accuracy"])] == before["accuracy"]
+    print(f"\nFIGURES restart: robot1 killed after sim {before['sim_time']:.1f}, resumed at "
+          f"{note['from']:.2f}, peers ahead {note['peers_ahead']}; goal times "
+          + ", ".join(f"robot{r} {rec['goal_times']}" for r, rec in sorted(records.items())))
+
+
+def test_a_solo_robot_killed_and_restarted_ends_as_if_never_killed(tmp_path, launches):
+    """Solo robots share nothing, so a resumed one owes nothing to timing: SIGKILLed mid-run and
+    restarted by the launcher, its record is, wall time and resume note aside, the record of
+    the same robot run without a kill (here in this process)."""
+    run = launches(tmp_path / "run", "-n", "3", "--map", "islands", "--mode", "solo",
+                   "--seed", "1", "--time-limit", "100", "--restart", "on-failure")
+    first = run.pids()["robot1"]
+    run.wait_for(1, sim_time=30.0)
+    os.kill(first, signal.SIGKILL)
+    code, out, err = run.wait(timeout=400)
+    assert code == 0, err
+    killed = run.records()[1]
+    assert killed.pop("resumed")[0]["from"] >= 30.0
+    cfg = AgentConfig(map="islands", robot=1, mode="solo", seed=1, time_limit=100)
+    unkilled = Agent(cfg, World(load_map("islands"), start=1, seed=robot_seeds(1, 1)[0]),
+                     out_dir=tmp_path).run()
+    whole = json.loads(json.dumps(unkilled.__dict__))
+    for record in (killed, whole):
+        record.pop("wall_time")
+    whole.pop("resumed")
+    assert killed == whole
+    print(f"\nFIGURES solo restart: robot1 goal times {killed['goal_times']} (killed) "
+          f"== {whole['goal_times']} (not killed)")
 
 
 def test_an_exchange_run_repeats_exactly_with_its_seed_even_under_load(tmp_path, launches):

@@ -27,7 +27,7 @@ def learned_forest() -> EvolutionaryForest:
 
 @pytest.fixture
 def saved(tmp_path):
-    path = tmp_path / "robot0.forest"
+    path = tmp_path / "robot0.ckpt"
     checkpoint.save(path, learned_forest().state_dict())
     return path
 
@@ -74,7 +74,7 @@ def _damage(data: bytes, how: str) -> bytes:
     ("16 bytes flipped", "checksum does not match"),
     ("one bit of the digest", "checksum does not match"),
     ("one bit of the length", "payload"),
-    ("the version", "format version 0"),
+    ("the version", f"format version {checkpoint.VERSION ^ 1}"),
 ])
 def test_damage_is_refused_in_one_line_naming_the_file(saved, how, says):
     saved.write_bytes(_damage(saved.read_bytes(), how))
@@ -98,7 +98,7 @@ def test_valid_msgpack_of_the_wrong_shape_is_refused(saved, change, says):
 
 
 def test_a_payload_that_is_not_a_table_is_refused(tmp_path):
-    path = tmp_path / "list.forest"
+    path = tmp_path / "list.ckpt"
     checkpoint.save(path, {"x": 1})
     data = path.read_bytes()
     payload = msgpack.packb([1, 2, 3])
@@ -121,29 +121,36 @@ def test_a_failed_write_keeps_the_old_file_and_leaves_no_tmp(saved):
         write_atomic(saved.parent / "sub", b"data")
     assert failed.value.filename == str(saved.parent / "sub")
     assert saved.read_bytes() == before
-    assert sorted(p.name for p in saved.parent.iterdir()) == ["robot0.forest", "sub.tmp"]
+    assert sorted(p.name for p in saved.parent.iterdir()) == ["robot0.ckpt", "sub.tmp"]
 
 
 def test_remove_stale_takes_only_the_prefix_given(tmp_path):
-    for name in ("robot0.forest.tmp", "robot0.json.tmp", "robot1.forest.tmp", "robot0.json"):
+    for name in ("robot0.ckpt.tmp", "robot0.json.tmp", "robot1.ckpt.tmp", "robot0.json"):
         (tmp_path / name).write_text("x")
     gone = remove_stale(tmp_path, "robot0.")
-    assert [p.name for p in gone] == ["robot0.forest.tmp", "robot0.json.tmp"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["robot0.json", "robot1.forest.tmp"]
+    assert [p.name for p in gone] == ["robot0.ckpt.tmp", "robot0.json.tmp"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["robot0.json", "robot1.ckpt.tmp"]
 
 
 def test_an_agent_cleans_its_stale_tmp_files_and_resumes(tmp_path):
     """A real `swarm agent`: a killed writer's .tmp files (its own) are gone after it ran, another
-    robot's are left alone, and ``--resume`` continued from the forest it saved before."""
+    robot's are left alone, and ``--resume`` (with a later time limit) went on from where the
+    first run stopped: the same record, continued."""
     out = tmp_path / "run"
     args = [sys.executable, "-m", "swarm", "agent", "--mode", "solo", "--map", "bands",
-            "--time-limit", "10", "--out", str(out), "--quiet"]
-    subprocess.run(args, check=True, timeout=120, capture_output=True)
+            "--out", str(out), "--quiet"]
+    subprocess.run([*args, "--time-limit", "10"], check=True, timeout=120, capture_output=True)
     first = json.loads((out / "robot0.json").read_text())
-    for name in ("robot0.forest.tmp", "robot0.json.tmp", "robot1.forest.tmp"):
+    for name in ("robot0.ckpt.tmp", "robot0.json.tmp", "robot1.ckpt.tmp"):
         (out / name).write_bytes(b"half a write")
-    done = subprocess.run([*args, "--resume"], timeout=120, capture_output=True, text=True)
+    done = subprocess.run([*args, "--time-limit", "20", "--resume"], timeout=120,
+                          capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
-    assert sorted(p.name for p in out.glob("*.tmp")) == ["robot1.forest.tmp"]
-    assert f"{first['samples']} samples seen" in done.stderr
-    assert checkpoint.load(out / "robot0.forest")["n_seen"] > first["samples"]
+    assert sorted(p.name for p in out.glob("*.tmp")) == ["robot1.ckpt.tmp"]
+    assert f"at sim {first['sim_time']:.2f} s" in done.stderr
+    record = json.loads((out / "robot0.json").read_text())
+    assert record["resumed"] == [{"from": round(first["sim_time"], 3)}]
+    assert record["sim_time"] >= 19.95 and record["samples"] > first["samples"]
+    assert record["accuracy"][: len(first["accuracy"]) - 1] == first["accuracy"][:-1]
+    saved = checkpoint.load(out / "robot0.ckpt")
+    assert saved["forest"]["n_seen"] == record["samples"]

@@ -70,3 +70,38 @@ def test_checkpoint_and_resume_restore_the_forest_exactly(tmp_path):
     assert fresh.forest.n_seen == 0
     np.testing.assert_array_equal(resumed.forest.predict_proba_many(X),
                                   original.forest.predict_proba_many(X))
+
+
+@pytest.mark.parametrize("mode", ["solo", "blind"])
+def test_a_resumed_run_goes_on_exactly_as_the_run_never_stopped(tmp_path, mode):
+    """Stopped at sim 30 (its last checkpoint) and resumed with the full time limit: the record
+    (goal times, samples, stuck, accuracy over time...) and the forest are those of a run that
+    never stopped; only the wall time and the note of the resume differ."""
+    world_map = mud_crossing_map()
+
+    def agent(time_limit, out, resume=False):
+        cfg = AgentConfig(map=world_map.name, mode=mode, seed=5, time_limit=time_limit)
+        return Agent(cfg, World(world_map, start=0, seed=robot_seeds(5, 0)[0]), out_dir=out,
+                     resume=resume)
+
+    (tmp_path / "whole").mkdir()
+    (tmp_path / "stopped").mkdir()
+    whole = agent(80, tmp_path / "whole")
+    whole.run()
+    agent(30, tmp_path / "stopped").run()
+    resumed = agent(80, tmp_path / "stopped", resume=True)
+    assert resumed.record.sim_time == pytest.approx(30.0, abs=0.06)
+    resumed.run()
+    saved = {name: json.loads((tmp_path / name / "robot0.json").read_text())
+             for name in ("whole", "stopped")}
+    assert saved["stopped"].pop("resumed") == [{"from": round(resumed.record.resumed[0]["from"],
+                                                              3)}]
+    assert "resumed" not in saved["whole"]
+    for record in saved.values():
+        record.pop("wall_time")
+    assert saved["stopped"] == saved["whole"]
+    assert saved["whole"]["samples"] > 0 and saved["whole"]["goal_times"]
+    X = whole.world.features(np.argwhere(np.ones(world_map.shape, dtype=bool)))
+    if mode == "solo":
+        np.testing.assert_array_equal(resumed.forest.predict_proba_many(X),
+                                      whole.forest.predict_proba_many(X))

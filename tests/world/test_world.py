@@ -67,6 +67,28 @@ def test_reset_repeats_the_run():
     assert first == again
 
 
+def test_a_world_set_to_a_saved_state_steps_on_bitwise_as_the_original():
+    """Off the pad into the moat (the ground, so the wheels' damping, changes) with a state
+    saved halfway: a new world set to it steps on exactly as the original, noise included."""
+    def commands(i):
+        return (0.8 + 0.2 * np.sin(i / 5), 0.8 - 0.2 * np.sin(i / 7))
+
+    original = World(load_map("bands"), 3, seed=2)
+    for i in range(30):
+        original.step(commands(i))
+    state = original.get_state()
+    copy = World(load_map("bands"), 3, seed=99)
+    assert copy.set_state(state).time == original.observe().time
+    kps = set()
+    for i in range(30, 90):
+        a, b = original.step(commands(i)), copy.step(commands(i))
+        assert a == b, i
+        kps.add(float(original.map.kp[a.cell]))
+    assert len(kps) > 1                              # it crossed onto other ground
+    cells = np.array([[10, 10], [20, 30]])
+    assert original.features(cells).tobytes() == copy.features(cells).tobytes()
+
+
 @pytest.mark.parametrize("name", MAP_NAMES)
 def test_reference_maps_simulate(name):
     m = load_map(name)
