@@ -267,6 +267,7 @@ def _run_agent(args: argparse.Namespace) -> int:
 
 
 def _agent(args: argparse.Namespace, output: _Output) -> int:
+    from swarm.agent import checkpoint
     from swarm.agent.checkpoint import CheckpointError
     from swarm.agent.loop import Agent, robot_seeds
     from swarm.agent.telemetry import Recorder
@@ -284,6 +285,8 @@ def _agent(args: argparse.Namespace, output: _Output) -> int:
     if args.rerun:
         _target(args.rerun, "--rerun")
     remove_stale(out, f"{agent_id}.")
+    if not args.resume:     # an earlier run's: a restart after a crash must not go on from it
+        checkpoint.robot_path(out, cfg.robot).unlink(missing_ok=True)
     if args.parent_pid is not None:
         _stop_with_parent(args.parent_pid)
     world_seed, _ = robot_seeds(cfg.seed, cfg.robot)
@@ -314,13 +317,16 @@ def _check_resume(cfg, out: Path, robots) -> None:
     """Refuse ``--resume`` before anything starts where a robot's checkpoint is missing or bad:
     a folder without one is not a run to go on with, and starting fresh there would pass for
     a resume."""
+    import dataclasses
+
     from swarm.agent import checkpoint
     from swarm.agent.loop import check_state
 
     for robot in robots:
+        mine = dataclasses.replace(cfg, robot=robot)
         try:
             checkpoint.restore(checkpoint.robot_path(out, robot),
-                               lambda state: check_state(state, cfg.how.learns))
+                               lambda state, mine=mine: check_state(state, mine))
         except checkpoint.CheckpointError as exc:
             raise CliError(f"--resume: {exc}") from None
 

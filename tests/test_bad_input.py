@@ -74,6 +74,8 @@ CASES = [
     ("--resume: 16 bytes flipped", ["agent", "--resume", "--out", "flipped", *SOLO]),
     ("--resume: header's version changed", ["agent", "--resume", "--out", "version", *SOLO]),
     ("--resume: wrong shape (no 'rng')", ["agent", "--resume", "--out", "no-rng", *SOLO]),
+    ("--resume: another run's checkpoint", ["agent", "--resume", "--out", "other", "--seed", "7",
+                                            *SOLO]),
     ("--resume: wrong shape (reservoir)", ["launch", "--resume", "--out", "reservoir", "-n",
                                            "1", *SOLO]),
 ]
@@ -107,7 +109,7 @@ def _checkpoints(root: Path) -> None:
     forest = state["forest"]
     no_rng = {**state, "forest": {k: v for k, v in forest.items() if k != "rng"}}
     small = {**state, "forest": {**forest, "res_X": forest["res_X"][:, :7]}}
-    for name, wrong in (("no-rng", no_rng), ("reservoir", small)):
+    for name, wrong in (("no-rng", no_rng), ("reservoir", small), ("other", state)):
         (root / name).mkdir()
         checkpoint.save(root / name / "robot0.ckpt", wrong)
 
@@ -195,7 +197,8 @@ def test_the_refusals_name_what_was_wrong(workdir):
     """A few lines read in full: each names the value or the file."""
     said = {what: _run(workdir, what, argv)["err"] for what, argv in CASES
             if what in ("[forest] k = -3", "--resume: 16 bytes flipped", "agent --connect garbage",
-                        "--resume: wrong shape (no 'rng')", "experiment without its extras")}
+                        "--resume: wrong shape (no 'rng')", "experiment without its extras",
+                        "--resume: another run's checkpoint")}
     assert said["[forest] k = -3"] == "swarm: error: forest.k: must be >= 1, got -3\n"
     assert "flipped/robot0.ckpt is corrupt: its checksum does not match" in said[
         "--resume: 16 bytes flipped"]
@@ -203,3 +206,6 @@ def test_the_refusals_name_what_was_wrong(workdir):
     assert "no-rng/robot0.ckpt has the wrong shape: missing 'rng'" in said[
         "--resume: wrong shape (no 'rng')"]
     assert "needs scipy and matplotlib" in said["experiment without its extras"]
+    assert ("other/robot0.ckpt has the wrong shape: it is of robot 0 on bands, solo, seed 0; "
+            "this run is robot 0 on bands, solo, seed 7") in said[
+                "--resume: another run's checkpoint"]

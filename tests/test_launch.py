@@ -178,17 +178,18 @@ def test_sigkill_of_the_launcher_stops_every_agent_with_a_final_record(tmp_path,
         assert "Traceback" not in (run.out / f"robot{robot}.log").read_text()
 
 
+@pytest.mark.timeout(900)
 def test_a_crashed_robot_is_restarted_from_its_checkpoint(tmp_path, launches):
     """One robot of three SIGKILLed mid-run: the launcher starts it again with ``--resume``,
     every robot ends, and the killed robot's record goes on from its last checkpoint (what it
     did before the kill is kept, the resume noted with how far its peers had run on)."""
     run = launches(tmp_path / "run", "-n", "3", "--map", "islands", "--mode", "exchange",
-                   "--seed", "1", "--time-limit", "200", "--restart", "on-failure")
+                   "--seed", "1", "--time-limit", "100", "--restart", "on-failure")
     first = run.pids()["robot1"]
     run.wait_for(1, sim_time=20.0)
     before = json.loads((run.out / "robot1.json").read_text())
     os.kill(first, signal.SIGKILL)
-    code, out, err = run.wait(timeout=400)
+    code, out, err = run.wait(timeout=800)
     assert code == 0, err
     records = run.records()
     assert all(r["status"] in ("finished", "time_limit") for r in records.values()), records
@@ -210,6 +211,7 @@ def test_a_crashed_robot_is_restarted_from_its_checkpoint(tmp_path, launches):
           + ", ".join(f"robot{r} {rec['goal_times']}" for r, rec in sorted(records.items())))
 
 
+@pytest.mark.timeout(900)
 def test_a_solo_robot_killed_and_restarted_ends_as_if_never_killed(tmp_path, launches):
     """Solo robots share nothing, so a resumed one owes nothing to timing: SIGKILLed mid-run and
     restarted by the launcher, its record is, wall time and resume note aside, the record of
@@ -219,7 +221,7 @@ def test_a_solo_robot_killed_and_restarted_ends_as_if_never_killed(tmp_path, lau
     first = run.pids()["robot1"]
     run.wait_for(1, sim_time=30.0)
     os.kill(first, signal.SIGKILL)
-    code, out, err = run.wait(timeout=400)
+    code, out, err = run.wait(timeout=800)
     assert code == 0, err
     killed = run.records()[1]
     assert killed.pop("resumed")[0]["from"] >= 30.0

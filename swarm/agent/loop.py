@@ -505,7 +505,7 @@ class Agent:
     def load_state(self, state: dict[str, Any]) -> None:
         """Take up the run that :meth:`state_dict` saved (a key missing or a value of the wrong
         shape raises, for :func:`~swarm.agent.checkpoint.restore` to name the file)."""
-        self.forest = check_state(state, self.learns) or self.forest
+        self.forest = check_state(state, self.cfg) or self.forest
         self.world.set_state(state["world"])
         self.record = Record(**state["record"])
         self.record.status = "running"
@@ -577,18 +577,28 @@ class Agent:
             self.telemetry.forest(obs.time, max(fitness), float(np.mean(fitness)), size)
 
 
-def check_state(state: dict[str, Any], learns: bool) -> EvolutionaryForest | None:
-    """The saved forest of a robot that ``learns`` (else None); raises (KeyError,
-    ValueError) unless ``state`` has every part of a robot's checkpoint. Cheap enough to check
-    a launch's checkpoints before any robot starts."""
+def check_state(state: dict[str, Any], cfg: AgentConfig) -> EvolutionaryForest | None:
+    """The saved forest of a robot that learns (else None); raises (KeyError, ValueError)
+    unless ``state`` has every part of a robot's checkpoint and is of the run ``cfg`` says (the
+    same robot, map, mode and seed). Cheap enough to check a launch's checkpoints before any
+    robot starts."""
     for part in ("world", "record", "loop", "follower", "recovery", "labeler", "sharing",
                  "lockstep"):
         state[part]
-    if learns:
+    record = state["record"]
+    theirs = _run_of(record["robot"], record["map"], record["mode"], record["seed"])
+    mine = _run_of(cfg.robot, cfg.map, cfg.mode, cfg.seed)
+    if theirs != mine:
+        raise ValueError(f"it is of {theirs}; this run is {mine}")
+    if cfg.how.learns:
         if state["forest"] is None:
             raise ValueError("it holds no forest, and this robot learns")
         return EvolutionaryForest.from_state(state["forest"])
     return None
+
+
+def _run_of(robot: int, map_name: str, mode: str, seed: int) -> str:
+    return f"robot {robot} on {map_name}, {mode}, seed {seed}"
 
 
 def robot_seeds(seed: int, robot: int) -> tuple[int, int]:
