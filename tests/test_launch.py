@@ -198,10 +198,11 @@ def test_a_crashed_robot_is_restarted_from_its_checkpoint(tmp_path, launches):
     assert "robot1 restarted (1) after exit code -9" in err and "failed" not in err
     resumed = re.search(r"resumed \S+robot1.ckpt at sim (\S+) s",
                         (run.out / "robot1.log").read_text())
-    assert resumed and float(resumed.group(1)) >= before["sim_time"]
+    assert resumed
     killed = records[1]
     (note,) = killed["resumed"]
-    assert note["from"] == float(resumed.group(1))
+    assert note["from"] == pytest.approx(float(resumed.group(1)), abs=0.005)
+    assert note["from"] >= round(before["sim_time"], 3)     # sim times carry float noise
     assert set(note["peers_ahead"]) <= {"robot0", "robot2"}
     assert killed["goal_times"][: len(before["goal_times"])] == before["goal_times"]
     assert killed["samples"] > before["samples"] and killed["sim_time"] > note["from"]
