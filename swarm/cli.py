@@ -199,7 +199,8 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     agent.add_argument("--recording-id", default="", help="rerun recording id (default: swarm id)")
     agent.add_argument("--rerun-connect", default="", metavar="URL",
                        help="also stream telemetry to this viewer (rerun+http://HOST:PORT/proxy)")
-    agent.add_argument("--resume", action="store_true", help="start from the saved forest")
+    agent.add_argument("--resume", action="store_true",
+                       help="go on from the robot's checkpoint in --out")
     agent.add_argument("--parent-pid", type=int, metavar="PID", help="stop (checkpointing, "
                        "the record final) once process PID is no longer this one's parent: "
                        "`swarm launch` passes its own")
@@ -210,7 +211,8 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     launch.add_argument("--swarm-id", help="swarm id (default local)")
     launch.add_argument("--out", help="folder for records, logs, checkpoints")
     launch.add_argument("--rerun", metavar="FILE.rrd", help="save the merged recording here")
-    launch.add_argument("--resume", action="store_true", help="robots start from saved forests")
+    launch.add_argument("--resume", action="store_true",
+                        help="robots go on from their checkpoints in --out")
     launch.add_argument("--restart", choices=("off", "on-failure"), default="off",
                         help="on-failure: start a robot that crashed again, from its "
                         "checkpoint (default off)")
@@ -265,6 +267,7 @@ def _run_agent(args: argparse.Namespace) -> int:
 
 
 def _agent(args: argparse.Namespace, output: _Output) -> int:
+    from swarm.agent import checkpoint
     from swarm.agent.checkpoint import CheckpointError
     from swarm.agent.kernels import warm
     from swarm.agent.loop import Agent, robot_seeds
@@ -283,6 +286,8 @@ def _agent(args: argparse.Namespace, output: _Output) -> int:
     if args.rerun:
         _target(args.rerun, "--rerun")
     remove_stale(out, f"{agent_id}.")
+    if not args.resume:     # an earlier run's: a restart after a crash must not go on from it
+        checkpoint.robot_path(out, cfg.robot).unlink(missing_ok=True)
     if args.parent_pid is not None:
         _stop_with_parent(args.parent_pid)
     world_seed, _ = robot_seeds(cfg.seed, cfg.robot)
@@ -296,8 +301,9 @@ def _agent(args: argparse.Namespace, output: _Output) -> int:
         agent = Agent(cfg, world, gossip=mesh, recorder=recorder, out_dir=out,
                       resume=args.resume, expect_peers=args.expect_peers, progress=output.line)
         if args.resume:
-            print(f"resumed the forest of {out / agent_id}.forest: {agent.forest.n_seen} "
-                  f"samples seen", file=sys.stderr, flush=True)
+            print(f"resumed {out / agent_id}.ckpt at sim {agent.record.sim_time:.2f} s, "
+                  f"goal {len(agent.record.goal_times)}/{agent.record.goals}",
+                  file=sys.stderr, flush=True)
         record = agent.run()
     except CheckpointError as exc:
         raise CliError(f"--resume: {exc}") from None
@@ -311,16 +317,19 @@ def _agent(args: argparse.Namespace, output: _Output) -> int:
 
 
 def _check_resume(cfg, out: Path, robots) -> None:
-    """Refuse ``--resume`` before anything starts where a learning robot's forest checkpoint is
-    missing or bad (a robot that does not learn has none: it has nothing to resume)."""
-    from swarm.agent import checkpoint
-    from swarm.agent.forest import EvolutionaryForest
+    """Refuse ``--resume`` before anything starts where a robot's checkpoint is missing or bad:
+    a folder without one is not a run to go on with, and starting fresh there would pass for
+    a resume."""
+    import dataclasses
 
-    if not cfg.how.learns:
-        return
+    from swarm.agent import checkpoint
+    from swarm.agent.loop import check_state
+
     for robot in robots:
+        mine = dataclasses.replace(cfg, robot=robot)
         try:
-            checkpoint.restore(checkpoint.forest_path(out, robot), EvolutionaryForest.from_state)
+            checkpoint.restore(checkpoint.robot_path(out, robot),
+                               lambda state, mine=mine: check_state(state, mine))
         except checkpoint.CheckpointError as exc:
             raise CliError(f"--resume: {exc}") from None
 

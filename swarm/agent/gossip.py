@@ -92,6 +92,17 @@ class Lockstep:
         self._polled = wallclock.monotonic()  # when it last looked at its peers' clocks
         self._next_tick = 0.0
 
+    def state(self) -> dict[str, Any]:
+        """What a resumed robot takes up again (wall-clock watches start afresh)."""
+        return {"members": sorted(self.members), "max_lag": self.max_lag,
+                "events": list(self.events), "next_tick": self._next_tick}
+
+    def load_state(self, saved: dict[str, Any]) -> None:
+        self.members = set(saved["members"])
+        self.max_lag = float(saved["max_lag"])
+        self.events = [dict(e) for e in saved["events"]]
+        self._next_tick = float(saved["next_tick"])
+
     @property
     def deterministic(self) -> bool:
         """Whether every peer was held to all along (no release: the run depends on seeds)."""
