@@ -45,7 +45,8 @@ def run(out: Path, map_name: str, seed: int, time_limit: float, attack: str | No
 
     def honest() -> None:
         result["code"], result["records"] = launch(ROBOTS, agent_args, out, swarm_id, echo=False,
-                                                   timeout=WALL_LIMIT, keys=keys)
+                                                   timeout=WALL_LIMIT, keys=keys,
+                                                   extra_peers=int(attack == SILENT))
 
     thread = threading.Thread(target=honest)
     thread.start()

@@ -94,6 +94,7 @@ def launch(
     cancel: threading.Event | None = None,
     restart: RestartPolicy | None = None,
     keys: Path | None = None,
+    extra_peers: int = 0,
 ) -> tuple[int, list[dict[str, Any]]]:
     """Run a swarm to the end (or until ``timeout`` wall seconds, or ``cancel`` is set: then its
     agents are stopped and it counts as failed); returns (exit code, the agents' records).
@@ -102,7 +103,8 @@ def launch(
     failure's reason on their progress pipe, which is printed even when their log's disk is
     full. Each robot signs with its key from ``keys`` (a folder of ``roster.json`` and
     ``robotI.key``, see :mod:`swarm.exchange.credentials`); without, new credentials are made in
-    ``out/keys``."""
+    ``out/keys``. ``extra_peers``: members beyond its robots that each robot waits for before it
+    starts (a test's silent member, say)."""
     out.mkdir(parents=True, exist_ok=True)
     if keys is None:
         keys = provision(out / "keys", [f"robot{i}" for i in range(robots)]).parent
@@ -116,7 +118,7 @@ def launch(
     try:
         for robot in range(robots):
             args = {**agent_args, "swarm_id": swarm_id, "out": str(out),
-                    "expect_peers": robots - 1, "listen": endpoints[robot].listen,
+                    "expect_peers": robots - 1 + extra_peers, "listen": endpoints[robot].listen,
                     "connect": ",".join(endpoints[robot].connect),
                     "key": str(keys / f"robot{robot}.key"), "roster": str(keys / ROSTER),
                     "rerun": str(out / f"robot{robot}.rrd") if rerun else None,

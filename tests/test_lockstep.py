@@ -38,8 +38,8 @@ def test_a_member_that_stops_ticking_is_released_and_the_others_run_to_the_end(t
         assert r["status"] in ("finished", "time_limit") and r["sim_time"] >= 29.9, r["status"]
         assert ROGUE in r["peers"], "the silent member was a member"
         assert not r["determinism"]["kept"]
-        # it joins while the robots run (its mesh answers their tokens with a clock of 0 first:
-        # released as far behind, then held once it ticks in step), and stops at ``frozen``
+        # the robots wait for it to join at the start (it ticks in step), and it stops at
+        # ``frozen``
         silent = [e for e in _released(r) if e["peer"] == ROGUE]
         assert "stood" in silent[-1]["why"], silent
         assert frozen - 1.0 <= silent[-1]["t"] <= frozen + 2.5, silent
