@@ -145,6 +145,10 @@ def _run_options() -> argparse.ArgumentParser:
     common.add_argument("--time-limit", type=float, help="sim seconds before a robot gives up")
     common.add_argument("--pace", type=float, help="sim seconds per wall second at most "
                         "(e.g. 1 for real time; default: as fast as the machine runs)")
+    common.add_argument("--comm-range", type=float, metavar="METRES", help="robots hear the "
+                        "trees of peers within this range when sent (default: unlimited)")
+    common.add_argument("--message-loss", type=float, metavar="P", help="share of heard "
+                        "bundles lost, drawn from the seed (default 0)")
     common.add_argument("--quiet", action="store_true", help="no progress output")
     return common
 
@@ -157,7 +161,8 @@ def _sections(args: argparse.Namespace) -> dict:
         sections = config.load(args.config)
         sections["agent"] = sections["agent"].replace(
             map=args.map, mode=args.mode, seed=args.seed, time_limit=args.time_limit,
-            pace=getattr(args, "pace", None), robot=getattr(args, "robot", None))
+            pace=getattr(args, "pace", None), robot=getattr(args, "robot", None),
+            comm_range=args.comm_range, message_loss=args.message_loss)
         launch = {k: getattr(args, k, None) for k in ("robots", "swarm_id", "out", "rerun")}
         sections["launch"] = sections["launch"].replace(**launch)
     except config.ConfigError as exc:
@@ -419,6 +424,7 @@ def _run_launch(args: argparse.Namespace) -> int:
     agent_args = {"map": cfg.map, "mode": cfg.mode, "seed": cfg.seed,
                   "time_limit": cfg.time_limit, "pace": cfg.pace or None,
                   "config": args.config, "resume": args.resume,
+                  "comm_range": args.comm_range, "message_loss": args.message_loss,
                   "recording_id": f"{run.swarm_id}-{cfg.seed}"}
     if not args.quiet:
         print(f"launching {run.robots} robots on {cfg.map} in {cfg.mode} mode, seed {cfg.seed}; "

@@ -166,6 +166,9 @@ class AgentConfig(_Section):
     clock_period: float = 0.1          # sim seconds between clock ticks sent to peers
     startup_wait: float = 60.0         # wall seconds to wait for the expected peers to appear
     peer_wait: float = 120.0           # wall seconds a live but silent peer may hold it back
+    # the radio between robots (swarm.agent.radio)
+    comm_range: float = math.inf       # metres within which a peer's bundle is heard (inf: all)
+    message_loss: float = 0.0          # share of heard bundles lost, drawn from the seed
     # what it reports
     progress_period: float = 10.0      # sim seconds between progress lines
     forest_log_period: float = 1.0     # sim seconds between forest statistics logged to rerun
@@ -194,6 +197,11 @@ class AgentConfig(_Section):
             raise ConfigError(f"agent.robot: must be 0..{MAX_ROBOTS - 1}, got {self.robot}")
         if self.seed < 0:
             raise ConfigError(f"agent.seed: must be 0 or more, got {self.seed}")
+        if not self.comm_range >= 0:
+            raise ConfigError(f"agent.comm_range: must be 0 or more metres (inf: unlimited), "
+                              f"got {self.comm_range!r}")
+        if not 0 <= self.message_loss <= 1:
+            raise ConfigError(f"agent.message_loss: must be in [0, 1], got {self.message_loss!r}")
         _check_forest(self.forest_params(), self.forest)
 
 

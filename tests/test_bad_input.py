@@ -28,6 +28,8 @@ TOML = {
     "k-too-big.toml": "[forest]\nk = 25\n",
     "rate-high.toml": "[forest]\nfitness_rate = 1.5\n",
     "unknown-param.toml": "[forest]\ndepth = 3\n",
+    "range-negative.toml": "[agent]\ncomm_range = -1.0\n",
+    "loss-high.toml": "[agent]\nmessage_loss = 1.5\n",
 }
 SOLO = ["--mode", "solo", "--time-limit", "10"]
 
@@ -40,6 +42,11 @@ CASES = [
     ("[forest] k = 25 (not < n_trees)", ["launch", "--config", "k-too-big.toml"]),
     ("[forest] fitness_rate = 1.5", ["agent", "--config", "rate-high.toml"]),
     ("[forest] an unknown key", ["launch", "--config", "unknown-param.toml"]),
+    ("[agent] comm_range = -1", ["launch", "--config", "range-negative.toml"]),
+    ("[agent] message_loss = 1.5", ["agent", "--config", "loss-high.toml"]),
+    ("--comm-range nan", ["launch", "--comm-range", "nan"]),
+    ("[agent] comm_range = -1 (experiment)", ["experiment", "--config", "range-negative.toml",
+                                              "--out", "exp"]),
     ("[forest] k = -3 (experiment)", ["experiment", "--config", "k-negative.toml", "--out",
                                       "exp"]),
     ("--out under a regular file", ["launch", "--out", "a-file/run"]),

@@ -39,6 +39,10 @@ def test_file_values_and_forest_table(tmp_path):
                                     "default k: set it in [forest] too)"),
     ('[forest]\ndepth = 3\n', "forest: unknown hyperparameter 'depth'"),
     ('[agent\n', "config file"),
+    ('[agent]\ncomm_range = -2.0\n', "agent.comm_range: must be 0 or more metres"),
+    ('[agent]\ncomm_range = nan\n', "agent.comm_range"),
+    ('[agent]\nmessage_loss = 1.01\n', "agent.message_loss: must be in [0, 1]"),
+    ('[agent]\nmessage_loss = "some"\n', "agent.message_loss: expected float"),
 ])
 def test_bad_values_are_one_line(tmp_path, text, message):
     path = tmp_path / "bad.toml"
@@ -47,6 +51,14 @@ def test_bad_values_are_one_line(tmp_path, text, message):
         config.load(path)
     assert message in str(info.value)
     assert "\n" not in str(info.value)
+
+
+def test_the_radio_is_unlimited_and_lossless_unless_set(tmp_path):
+    assert config.load(None)["agent"].comm_range == float("inf")
+    path = tmp_path / "radio.toml"
+    path.write_text("[agent]\ncomm_range = 0\nmessage_loss = 1\n")
+    agent = config.load(path)["agent"]
+    assert (agent.comm_range, agent.message_loss) == (0.0, 1.0)
 
 
 def test_replace_checks_and_ignores_none():

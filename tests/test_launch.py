@@ -272,3 +272,47 @@ def test_a_full_disk_is_one_line_from_the_launcher_and_leaves_no_tmp(small_disk,
     assert code == 1 and err.strip().count("\n") == 0, err
     assert err.startswith("swarm: error: ") and "No space left on device" in err
     assert not list(again.out.glob("*.tmp"))
+
+
+def _radio_run(launches, out: Path, *radio: str, seed: str = "1") -> dict[int, dict]:
+    run = launches(out, "-n", "3", "--map", "bands", "--mode", "exchange", "--seed", seed,
+                   "--time-limit", "30", *radio)
+    code, _, err = run.wait(timeout=600)
+    assert code == 0, err
+    return run.records()
+
+
+@pytest.mark.timeout(900)
+def test_a_radio_of_range_0_or_that_loses_every_bundle_adopts_nothing(tmp_path, launches):
+    """Trees are sent, and the radio hears none of them: no tree taken, none adopted."""
+    for name, radio, verdict in (("deaf", ("--comm-range", "0"), "out_of_range"),
+                                 ("lossy", ("--message-loss", "1"), "lost")):
+        records = _radio_run(launches, tmp_path / name, *radio)
+        for robot, record in records.items():
+            assert record["trees_sent"] > 0, (name, robot)
+            assert record["trees_received"] == record["trees_adopted"] == 0, (name, robot)
+            assert record["radio"]["heard"] == 0 and record["radio"][verdict] > 0, (name, robot)
+        expected = {"comm_range": 0.0, "message_loss": 0.0} if name == "deaf" else {
+            "comm_range": None, "message_loss": 1.0}
+        assert {k: records[0]["radio"][k] for k in expected} == expected
+
+
+@pytest.mark.timeout(900)
+def test_a_limited_lossy_radio_hears_near_peers_and_repeats_with_its_seed(tmp_path, launches):
+    """Range 20 m and a quarter of bundles lost, from a TOML config, run twice: robots hear some
+    bundles (once near) and not others (far, or lost), and both runs give the same records."""
+    config = tmp_path / "radio.toml"
+    config.write_text("[agent]\ncomm_range = 20.0\nmessage_loss = 0.25\n")
+    runs = [_radio_run(launches, tmp_path / f"run{k}", "--config", str(config))
+            for k in range(2)]
+    wall = ("wall_time", "adoptions", "network", "peers")
+    same = [{r: {k: v for k, v in rec.items() if k not in wall} for r, rec in run.items()}
+            for run in runs]
+    assert same[0] == same[1]
+    for run in runs[1:]:
+        assert {r: [t for t, _ in rec["adoptions"]] for r, rec in run.items()} == {
+            r: [t for t, _ in rec["adoptions"]] for r, rec in runs[0].items()}
+    total = {v: sum(rec["radio"][v] for rec in runs[0].values())
+             for v in ("heard", "out_of_range", "lost")}
+    assert all(total.values()), total
+    assert sum(rec["trees_received"] for rec in runs[0].values()) == total["heard"]

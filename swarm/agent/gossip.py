@@ -4,9 +4,10 @@ Trees cross as plain data: a *tree offer* is a dict
 ``{"tree": Tree.to_dict(), "fitness": float, "origin": str, "age": int, "samples": S}`` with ``S``
 the tree's samples ``{"x": (n, features) float32 looks, "y": (n,) indices into the tree's
 classes}`` or None; received offers also
-carry ``"sender"`` (the agent id they came from) and ``"sim_time"`` (the sender's sim time when it
-published them). ``swarm.exchange.mesh.Mesh`` satisfies this protocol. :class:`Lockstep` keeps
-a robot's sim time in step with its peers over it.
+carry ``"sender"`` (the agent id they came from), ``"sim_time"`` (the sender's sim time when it
+published them) and ``"at"`` (the sender's ``(x, y)`` then, or None).
+``swarm.exchange.mesh.Mesh`` satisfies this protocol. :class:`Lockstep` keeps a robot's sim time
+in step with its peers over it.
 """
 
 from __future__ import annotations
@@ -23,8 +24,10 @@ class Gossip(Protocol):
 
     agent_id: str
 
-    def publish_trees(self, offers: list[dict[str, Any]], sim_time: float) -> None:
-        """Send this agent's fittest trees to every peer (kept for late joiners' queries)."""
+    def publish_trees(self, offers: list[dict[str, Any]], sim_time: float,
+                      at: tuple[float, float] | None = None) -> None:
+        """Send this agent's fittest trees, from where it is (``at``), to every peer (kept for
+        late joiners' queries)."""
 
     def take_trees(self) -> list[dict[str, Any]]:
         """Tree offers decoded and validated since the last call, oldest first."""

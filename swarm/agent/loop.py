@@ -26,6 +26,7 @@ from swarm.agent.controller import PathFollower, Recovery
 from swarm.agent.forest import EvolutionaryForest
 from swarm.agent.gossip import Gossip, Lockstep
 from swarm.agent.planner import PLANNERS, cell_costs, route, with_clearance
+from swarm.agent.radio import VERDICTS, Radio
 from swarm.agent.telemetry import NullRecorder, Telemetry
 from swarm.agent.tree import Tree, TreeFormatError
 from swarm.config import AgentConfig
@@ -80,6 +81,8 @@ class Record:
     peer_waits: int = 0
     accuracy: list[tuple[float, float]] = field(default_factory=list)
     network: dict[str, int] = field(default_factory=dict)
+    #: the radio: comm_range (m, None: unlimited), message_loss, and trees by verdict
+    radio: dict[str, Any] = field(default_factory=dict)
     wall_time: float = 0.0
     status: str = "running"
 
@@ -127,6 +130,11 @@ class Agent:
         self._seen_trees: set[str] = set()
         self._quota = AdoptionQuota(per_share=cfg.share_trees)
         self._pending: list[dict[str, Any]] = []
+        self.radio = Radio(cfg.comm_range, cfg.message_loss, cfg.seed, self.id)
+        self._share_xy: dict[int, tuple[float, float]] = {}  # where it was at each share (ms)
+        self.record.radio = {"comm_range": cfg.comm_range if math.isfinite(cfg.comm_range)
+                             else None, "message_loss": cfg.message_loss,
+                             **dict.fromkeys(VERDICTS, 0)}
         self.lockstep = None if self.gossip is None else Lockstep(
             self.gossip, cfg.lag_bound, cfg.clock_period, cfg.peer_wait,
             on_change=self._membership_changed, stopped=lambda: self._stop)
@@ -388,6 +396,7 @@ class Agent:
 
     def _share(self, t: float) -> None:
         """Send the fittest trees, wait until every live peer has reached ``t``, adopt theirs."""
+        self._share_xy[_ms(t)] = self._xy
         if self.learns:
             self._publish(t)
         self.lockstep.meet(t)
@@ -400,7 +409,8 @@ class Agent:
                      key=lambda o: (o.get("sim_time", 0.0), str(o.get("sender"))))
         self._pending = [o for o in self._pending if o.get("sim_time", 0.0) > ripe]
         for offer in due:
-            self._adopt(offer, t)
+            if self._hears(offer):
+                self._adopt(offer, t)
         alive_foreign = sum(1 for s in self.forest.stats() if s["origin"] != "self")
         self.record.trees_culled = max(0, self.record.trees_adopted - alive_foreign)
         self.record.network = self.gossip.counters()
@@ -415,8 +425,17 @@ class Agent:
                    "age": int(m.age), "samples": {"x": m.samples[0], "y": m.samples[1]}}
                   for m in own[: self.cfg.share_trees]]
         if offers:
-            self.gossip.publish_trees(offers, t)
+            self.gossip.publish_trees(offers, t, at=self._xy)
             self.record.trees_sent += len(offers)
+
+    def _hears(self, offer: dict[str, Any]) -> bool:
+        """Whether the radio heard the bundle of ``offer``: by where this robot was when it was
+        sent (where it is now, for a bundle from before it ran), counted by verdict."""
+        sent = float(offer.get("sim_time", 0.0))
+        here = self._share_xy.get(_ms(sent), self._xy)
+        verdict = self.radio.verdict(str(offer.get("sender")), sent, offer.get("at"), here)
+        self.record.radio[verdict] += 1
+        return verdict == "heard"
 
     def _peer(self, peer: str) -> dict[str, Any]:
         """What this robot saw of one peer: the sim times it joined and left (as seen here), the
@@ -514,6 +533,11 @@ def robot_seeds(seed: int, robot: int) -> tuple[int, int]:
     """The world's and the forest's seeds of one robot of a run: distinct, and fixed by both."""
     world, forest = np.random.SeedSequence([seed, robot]).generate_state(2)
     return int(world), int(forest)
+
+
+def _ms(t: float) -> int:
+    """A sim time as whole milliseconds: share instants as dict keys."""
+    return round(t * 1000)
 
 
 def _tree_key(tree: dict[str, Any]) -> str:

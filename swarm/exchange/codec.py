@@ -112,6 +112,8 @@ class Message:
     offers: list[dict[str, Any]] = field(default_factory=list)
     #: pose: ``(x, y, yaw)``
     pose: tuple[float, float, float] | None = None
+    #: trees: ``(x, y)``, where the sender was when it sent them (optional on the wire)
+    at: tuple[float, float] | None = None
 
 
 # ----------------------------------------------------------------------------------------- encode
@@ -227,11 +229,13 @@ def bundle_fields(
 
 
 def encode_trees(
-    sender: str, seq: int, sim_time: float, offers: list[dict[str, Any]], sign: Signer | None = None
+    sender: str, seq: int, sim_time: float, offers: list[dict[str, Any]],
+    sign: Signer | None = None, at: tuple[float, float] | None = None,
 ) -> bytes:
     """A tree bundle of 1..MAX_TREES offers {"tree": Tree.to_dict(), "fitness", "origin", "age",
     "samples"}; "samples" (optional) is None or {"x": (n, features) floats, "y": (n,) indices
-    into the tree's classes}. ``sign``: see :func:`_pack`."""
+    into the tree's classes}. ``sign``: see :func:`_pack`. ``at``: the sender's ``(x, y)`` now,
+    by which a receiver's radio decides whether it heard the bundle."""
     if not 1 <= len(offers) <= MAX_TREES:
         raise ValueError(f"a bundle holds 1..{MAX_TREES} trees, got {len(offers)}")
     fields, ints, floats, x, y = bundle_fields(offers)
@@ -242,6 +246,8 @@ def encode_trees(
     except DecodeError as exc:
         raise ValueError(f"cannot encode trees: {exc}") from None
     message = _header("trees", sender, seq, sim_time)
+    if at is not None:
+        message["at"] = [float(at[0]), float(at[1])]
     message.update(fields)
     return _pack(message, sign)
 
@@ -319,7 +325,8 @@ def _decode(data: bytes | bytearray | memoryview) -> Message:
     seq = _integer(message, "seq", 0, MAX_SEQ)
     sim_time = _number(message, "t")
     if kind == "trees":
-        return Message(kind, sender, seq, sim_time, offers=read_bundle(message, sender))
+        return Message(kind, sender, seq, sim_time, offers=read_bundle(message, sender),
+                       at=_position(message))
     if kind == "pose":
         pose = (_number(message, "x"), _number(message, "y"), _number(message, "yaw"))
         return Message(kind, sender, seq, sim_time, pose=pose)
@@ -345,6 +352,16 @@ def _number(container: dict[str, Any], name: str) -> float:
     if not isinstance(value, float | int) or isinstance(value, bool) or not math.isfinite(value):
         raise DecodeError("malformed", f"'{name}' must be a finite number")
     return float(value)
+
+
+def _position(message: dict[str, Any]) -> tuple[float, float] | None:
+    """A bundle's optional ``at``: two finite numbers, x and y in metres."""
+    if "at" not in message:
+        return None
+    at = message["at"]
+    if not isinstance(at, list) or len(at) != 2:
+        raise DecodeError("malformed", "'at' must be an array of two finite numbers")
+    return _number({"x": at[0]}, "x"), _number({"y": at[1]}, "y")
 
 
 def read_bundle(message: dict[str, Any], sender: str) -> list[dict[str, Any]]:

@@ -289,6 +289,7 @@ class Mesh:
         if message.kind == "trees":
             for offer in message.offers:
                 offer["sim_time"] = message.sim_time
+                offer["at"] = message.at
                 self._offers.append(offer)
         elif message.kind == "clock":
             self._clocks[sender] = message.sim_time
@@ -319,18 +320,21 @@ class Mesh:
         so that a loop with nothing else to do need not poll."""
         return self._inbox.wait(timeout)
 
-    def publish_trees(self, offers: list[dict[str, Any]], sim_time: float) -> None:
-        """Send ``offers`` as one bundle to every peer and keep it for late joiners' queries."""
+    def publish_trees(self, offers: list[dict[str, Any]], sim_time: float,
+                      at: tuple[float, float] | None = None) -> None:
+        """Send ``offers`` as one bundle, sent from ``at`` (x, y), to every peer and keep it for
+        late joiners' queries."""
         if not offers:
             return
-        data = codec.encode_trees(self.agent_id, self._next_seq(), sim_time, offers, self._sign)
+        data = codec.encode_trees(self.agent_id, self._next_seq(), sim_time, offers, self._sign,
+                                  at)
         self._best = data
         self._sim_time = sim_time
         self._put("trees", data)
 
     def take_trees(self) -> list[dict[str, Any]]:
-        """Offers received since the last call, oldest first; each has ``sender`` and ``sim_time``
-        (the sender's sim time when it published the bundle)."""
+        """Offers received since the last call, oldest first; each has ``sender``, ``sim_time``
+        (the sender's sim time when it published the bundle) and ``at`` (where it was, or None)."""
         self._pump()
         bundles, self._bundles = self._bundles, deque()
         for channel, sender, data in bundles:

@@ -205,6 +205,16 @@ def test_pose_clock_and_goodbye_round_trip():
     assert decode(codec.encode_bye("r2", 7, 100.0)).kind == "bye"
 
 
+def test_a_bundle_says_where_it_was_sent_from_or_not():
+    offers = [{"tree": random_tree(RNG, 5), "fitness": 0.5, "origin": "r1", "age": 1}]
+    assert decode(codec.encode_trees("r1", 1, 2.0, offers)).at is None
+    assert decode(codec.encode_trees("r1", 1, 2.0, offers, at=(1.5, -3))).at == (1.5, -3.0)
+    for bad in ([1.0], [1.0, float("nan")], [1.0, "x"], "here", [True, 1.0]):
+        message = raw_bundle()
+        message["at"] = bad
+        assert reason_of(pack(message)) == "malformed", bad
+
+
 def test_unknown_fields_are_ignored_for_forward_compatibility():
     message = raw_bundle()
     message["extra"] = [1, 2]
