@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # A multi-host swarm on one machine: network namespaces as hosts, joined by veth pairs and a
-# bridge; a zenoh router (TLS + user/password + access control) on host 0, one agent per other
-# host as a zenoh client of it. Needs root and iproute2, openssl.
+# bridge; a zenoh router (TLS + user/password + access control) on host 0 (with ROUTERS=2, a
+# second on host 1, linked to the first), then the agent hosts, each running ROBOTS_PER_HOST
+# agents as zenoh clients of a router (agent host k of router k mod ROUTERS). Needs root and
+# iproute2, openssl.
 #
 #   testbed.sh up        make the hosts, certificates and configs, start router and agents
 #   testbed.sh wait      wait until every agent has exited; print their records' summary
@@ -17,6 +19,8 @@
 # removes exactly that. Settings (environment):
 #   STATE      state folder (default: /tmp/swarm-testbed; `up` refuses an existing one)
 #   AGENTS     number of agent hosts (default 2)     SWARM_ID  swarm id (default lab)
+#   ROBOTS_PER_HOST  agents on each agent host (default 1): host k runs robotK*R..robotK*R+R-1
+#   ROUTERS    1 (default) or 2 linked routers on hosts 0 and 1; agent hosts follow them
 #   MAP, SEED, TIME_LIMIT, MODE   the trial (default bands, 1, 60, exchange)
 #   START      "agents" (default: router and agents), "router" (router only), "none"
 #   SWARM      the swarm command (default: the repository's .venv/bin/swarm, else `swarm`)
@@ -24,7 +28,7 @@
 #   EXTRA_IDS  comma-separated agent ids to give credentials beside robot0.. (e.g. test nodes)
 #
 # The swarm's credentials (`swarm keys`: roster.json and one robotK.key per agent) are made into
-# $STATE/etc/keys at `up`; agent host k gets robotK.key and the roster (here: their paths).
+# $STATE/etc/keys at `up`; agent robotI gets robotI.key and the roster (here: their paths).
 set -euo pipefail
 
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -80,7 +84,7 @@ make_secrets() {
       -subj "/CN=swarm testbed CA $(prefix)" 2>/dev/null
     openssl req -newkey rsa:2048 -nodes -keyout router.key -out router.csr \
       -subj "/CN=swarm-router" 2>/dev/null
-    printf '%s\n' "subjectAltName=IP:$SUBNET.1,DNS:swarm-router" "basicConstraints=CA:FALSE" \
+    printf '%s\n' "subjectAltName=IP:$SUBNET.1,IP:$SUBNET.2,DNS:swarm-router" "basicConstraints=CA:FALSE" \
       "keyUsage=digitalSignature,keyEncipherment" "extendedKeyUsage=serverAuth" > router.ext
     openssl x509 -req -in router.csr -CA ca.pem -CAkey ca.key -CAcreateserial -days 2 \
       -extfile router.ext -out router.pem 2>/dev/null
@@ -106,6 +110,14 @@ make_configs() {
       -e "s#\"tls/10.77.0.1:7447\"#\"tls/$SUBNET.1:$PORT\"#" \
       -e "s#CHANGE-ME#$password#" "$ROOT/deploy/zenoh/$name.json5" > "$d/$name.json5"
   done
+  # the second router: listens on host 1, connects to the first with the agents' login (the
+  # first router's access control lets that login route the swarm's keys); its clients connect
+  # to it
+  sed -e "s#\"tls/$SUBNET.1:$PORT\"#\"tls/$SUBNET.2:$PORT\"#" \
+    -e "s#connect: { endpoints: \[\] }#connect: { endpoints: [\"tls/$SUBNET.1:$PORT\"] }#" \
+    -e "s#^\( *\)dictionary_file: \(.*\)#\1dictionary_file: \2 user: \"robot\", password: \"$password\",#" \
+    "$d/router.json5" > "$d/router1.json5"
+  sed -e "s#\"tls/$SUBNET.1:$PORT\"#\"tls/$SUBNET.2:$PORT\"#" "$d/client.json5" > "$d/client1.json5"
 }
 
 # start NAME HOST CMD...: in host HOST's namespace, own session, output to $STATE/NAME.log
@@ -118,9 +130,9 @@ start() {
 }
 
 wait_router() {
-  local end=$((SECONDS + 20))
-  until grep -q "listening on" "$STATE/router.log" 2>/dev/null; do
-    ((SECONDS < end)) || die "router did not come up: $(tail -3 "$STATE/router.log")"
+  local log="$STATE/${1:-router}.log" end=$((SECONDS + 60))
+  until grep -q "listening on" "$log" 2>/dev/null; do
+    ((SECONDS < end)) || die "router did not come up: $(tail -3 "$log")"
     sleep 0.1
   done
 }
@@ -129,34 +141,45 @@ cmd_up() {
   check_tools
   [[ -e "$STATE/state" ]] && die "$STATE already holds a testbed (testbed.sh down first)"
   local agents="${AGENTS:-2}" swarm_id="${SWARM_ID:-lab}" swarm i p
+  local per_host="${ROBOTS_PER_HOST:-1}" routers="${ROUTERS:-1}" robots host r cfg
   ((agents >= 1 && agents <= 8)) || die "AGENTS must be 1..8"
+  ((per_host >= 1 && agents * per_host <= 64)) || die "ROBOTS_PER_HOST must be 1..64/AGENTS"
+  ((routers == 1 || routers == 2)) || die "ROUTERS must be 1 or 2"
+  robots=$((agents * per_host))
   swarm="$(swarm_cmd)"
   mkdir -p "$STATE/out"
   p="sw$(openssl rand -hex 3)"
   : > "$STATE/state"
-  st prefix "$p"; st swarm_id "$swarm_id"; st agents "$agents"
+  st prefix "$p"; st swarm_id "$swarm_id"; st agents "$agents"; st routers "$routers"
   trap 'echo "testbed: set-up failed; tearing down" >&2; cmd_down >&2' ERR
-  make_network "$p" $((agents + 1))
-  make_secrets "$p" "$agents"
+  make_network "$p" $((agents + routers))
+  make_secrets "$p" "$robots"
   make_configs "$swarm_id"
   local what="${START:-agents}"
   if [[ "$what" != none ]]; then
     start router 0 "$swarm" router --config "$STATE/etc/router.json5" > /dev/null
-    wait_router
+    wait_router router
+    if ((routers == 2)); then
+      start router1 1 "$swarm" router --config "$STATE/etc/router1.json5" > /dev/null
+      wait_router router1
+    fi
   fi
   if [[ "$what" == agents ]]; then
-    for ((i = 0; i < agents; i++)); do
+    for ((i = 0; i < robots; i++)); do
+      host=$((i / per_host)); r=$((host % routers)); cfg="client.json5"
+      ((r == 1)) && cfg="client1.json5"
       # shellcheck disable=SC2086
-      start "robot$i" $((i + 1)) "$swarm" agent --robot "$i" --swarm-id "$swarm_id" \
-        --zenoh-mode client --zenoh-config "$STATE/etc/client.json5" \
+      start "robot$i" $((host + routers)) "$swarm" agent --robot "$i" --swarm-id "$swarm_id" \
+        --zenoh-mode client --zenoh-config "$STATE/etc/$cfg" \
         --key "$STATE/etc/keys/robot$i.key" --roster "$STATE/etc/keys/roster.json" \
-        --expect-peers $((agents - 1)) --out "$STATE/out" --mode "${MODE:-exchange}" \
+        --expect-peers $((robots - 1)) --out "$STATE/out" --mode "${MODE:-exchange}" \
         --map "${MAP:-bands}" --seed "${SEED:-1}" --time-limit "${TIME_LIMIT:-60}" \
         ${AGENT_ARGS:-} > /dev/null
     done
   fi
   trap - ERR
-  echo "testbed $p up in $STATE: router on $(host_ns 0) at tls/$SUBNET.1:$PORT, $agents agent host(s)"
+  echo "testbed $p up in $STATE: $routers router(s) at tls/$SUBNET.1..$routers:$PORT," \
+    "$agents agent host(s) of $per_host robot(s)"
 }
 
 alive() { [[ -n "$1" ]] && kill -0 "$1" 2>/dev/null; }

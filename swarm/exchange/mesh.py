@@ -32,6 +32,7 @@ satisfies ``swarm.agent.gossip.Gossip``.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import logging
 import threading
@@ -56,6 +57,23 @@ log = logging.getLogger("swarm.exchange")
 #: channel a message arrived on -> the message kind it must carry
 _KIND_OF = {**{channel: channel for channel in CHANNELS}, BEST: "trees"}
 MAX_EVENTS = 4096
+#: where an agent's time in the mesh goes: sending (encode, sign, put), receiving (decode,
+#: check, apply) in its own thread, and zenoh's callbacks (size, signature, rate, queue)
+BUSY = ("send", "receive", "callbacks")
+
+
+def _timed(part: str):
+    """Add the wall time of each call of the method to the mesh's ``_busy[part]``."""
+    def wrap(method):
+        @functools.wraps(method)
+        def timed(self, *args, **kwargs):
+            started = time.perf_counter()
+            try:
+                return method(self, *args, **kwargs)
+            finally:
+                self._busy[part] += time.perf_counter() - started
+        return timed
+    return wrap
 
 
 class Mesh:
@@ -99,6 +117,7 @@ class Mesh:
         self._offers: list[dict[str, Any]] = []
         self._warned: set[tuple[str, str]] = set()
         self._closed = False
+        self._busy = dict.fromkeys(BUSY, 0.0)
 
         self._session = zenoh.open(config.to_zenoh())
         try:
@@ -138,11 +157,13 @@ class Mesh:
 
     # ------------------------------------------------------------------ zenoh threads: keep short
 
+    @_timed("callbacks")
     def _on_sample(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
         payload = sample.payload
         self._inbox.offer(Keys.channel_of(key), Keys.agent_of(key), payload.to_bytes, len(payload))
 
+    @_timed("callbacks")
     def _on_reply(self, reply: zenoh.Reply) -> None:
         sample = reply.ok
         if sample is None:
@@ -154,6 +175,7 @@ class Mesh:
         payload = sample.payload
         self._inbox.offer(BEST, Keys.agent_of(key), payload.to_bytes, len(payload))
 
+    @_timed("callbacks")
     def _on_query(self, query: zenoh.Query) -> None:
         try:
             best = self._best
@@ -170,6 +192,7 @@ class Mesh:
         self._log(sender, "auth", "no valid signature of a member with this id")
         return False
 
+    @_timed("callbacks")
     def _on_alive(self, sample: zenoh.Sample) -> None:
         agent = Keys.agent_of(str(sample.key_expr))
         if agent == self.agent_id:
@@ -245,6 +268,7 @@ class Mesh:
         del self._bundles[oldest]
         self._inbox.count("dropped_queue_full")
 
+    @_timed("receive")
     def _receive(self, channel: str, sender: str, data: bytes) -> None:
         """Decode, check against the key it came on and against replays, and apply one message
         (its signature was checked when it arrived)."""
@@ -320,6 +344,7 @@ class Mesh:
         so that a loop with nothing else to do need not poll."""
         return self._inbox.wait(timeout)
 
+    @_timed("send")
     def publish_trees(self, offers: list[dict[str, Any]], sim_time: float,
                       at: tuple[float, float] | None = None) -> None:
         """Send ``offers`` as one bundle, sent from ``at`` (x, y), to every peer and keep it for
@@ -342,6 +367,7 @@ class Mesh:
         offers, self._offers = self._offers, []
         return offers
 
+    @_timed("send")
     def publish_clock(self, sim_time: float) -> None:
         self._sim_time = sim_time
         data = codec.encode_clock(self.agent_id, self._next_seq(), sim_time, self._sign)
@@ -353,6 +379,7 @@ class Mesh:
         with self._lock:
             return {p: t for p, t in self._clocks.items() if p in self._members}
 
+    @_timed("send")
     def publish_pose(self, sim_time: float, x: float, y: float, yaw: float) -> None:
         self._sim_time = sim_time
         data = codec.encode_pose(self.agent_id, self._next_seq(), sim_time, x, y, yaw, self._sign)
@@ -380,10 +407,12 @@ class Mesh:
 
     def counters(self) -> dict[str, int]:
         """Inbound counters: received, decoded, dropped_<reason> (auth: no member's valid
-        signature; replay: not new), query_errors."""
+        signature; replay: not new), query_errors; and busy_<part>_us, the microseconds spent
+        in each of ``BUSY``."""
         self._pump()
         counts = {"received": 0, "decoded": 0}
         counts.update(self._inbox.counters())
+        counts.update({f"busy_{part}_us": round(s * 1e6) for part, s in self._busy.items()})
         return counts
 
     def close(self) -> None:

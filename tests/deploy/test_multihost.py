@@ -48,6 +48,28 @@ def test_trial_across_three_hosts_matches_one_host(testbed, tmp_path):
         assert records[i]["trees_adopted"] == local[i]["trees_adopted"]
 
 
+@pytest.mark.timeout(900)
+def test_32_robots_on_4_hosts_through_2_linked_routers(testbed):
+    """Four agent hosts of 8 robots each, two hosts' robots on each of two linked routers: every
+    robot hears every other (membership and trees across the router link) and ends its run."""
+    started = time.monotonic()
+    testbed.up(agents=4, robots_per_host=8, routers=2, map="bands", seed=1, time_limit=8)
+    testbed.wait(800)
+    records = testbed.records()
+    assert sorted(records) == list(range(32))
+    everyone = {f"robot{i}" for i in range(32)}
+    for i, r in records.items():
+        assert r["status"] in ENDED and r["sim_time"] >= 8.0 - 1e-6, r["status"]
+        assert set(r["peers"]) == everyone - {f"robot{i}"}, sorted(r["peers"])
+        assert r["peer_waits"] == 0
+        # trees from robots on the other router's hosts too (hosts 0, 2 on one; 1, 3 the other)
+        senders = {p for p, seen in r["peers"].items() if seen["received"] > 0}
+        assert {(int(p[5:]) // 8) % 2 for p in senders} == {0, 1}, sorted(senders)
+    figures(trial="bands seed 1, 32 robots on 4 hosts, 2 routers, 8 sim s",
+            wall=round(time.monotonic() - started, 1),
+            agent_wall_max=round(max(r["wall_time"] for r in records.values()), 1))
+
+
 @pytest.mark.timeout(90)
 def test_strangers_cannot_reach_the_swarm(testbed):
     testbed.up(agents=2, map="bands", seed=1, time_limit=120)

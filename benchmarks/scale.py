@@ -1,0 +1,141 @@
+"""What a swarm costs per robot as it grows: N exchange robots launched on this machine, for
+N = 1, 8, 32 by default (64 with --sizes 1,8,32,64 if memory allows).
+
+    .venv/bin/python benchmarks/scale.py [--sizes 1,8,32] [--seconds 30] [--map bands]
+
+Per swarm size it prints:
+- rate: aggregate robot-sim-seconds per wall second in the steady part of the run (from the
+  moment every robot has saved its first record to the last record; start-up excluded), and
+  that rate against N = 1's (target at N = 32: >= 0.8);
+- RSS per agent: the mean over agents of each agent process's largest resident set (MB);
+- messages per robot per sim-second: messages a robot received (all kinds) over its sim time;
+- exchange share: the time an agent spent in the mesh (sending: encode, sign, put; receiving:
+  decode, check, apply; zenoh's callbacks: size, signature, rate) over its loop's wall time and
+  over its process's CPU time (target: <= 10%), from the mesh's busy_* counters;
+- the load average when the size finished (the machine is shared: a rate depends on it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from swarm.launch import launch
+
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def process_stats(pid: int) -> tuple[float, float] | None:
+    """(resident MB, CPU seconds) of a live process, None once it is gone."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    rss_kb = next(int(line.split()[1]) for line in status.splitlines()
+                  if line.startswith("VmRSS:"))
+    return rss_kb / 1024, (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
+
+
+class Sampler(threading.Thread):
+    """Every half second: each agent's RSS and CPU time, and the robots' summed sim time."""
+
+    def __init__(self, out: Path, robots: int) -> None:
+        super().__init__(daemon=True)
+        self.out, self.robots = out, robots
+        self.rss: dict[int, float] = {}
+        self.cpu: dict[int, float] = {}
+        self.progress: list[tuple[float, float]] = []  # (wall, summed sim time) once all saved
+        self.done = threading.Event()
+
+    def run(self) -> None:
+        while not self.done.wait(0.5):
+            pids = self._pids()
+            for pid in pids:
+                stats = process_stats(pid)
+                if stats is not None:
+                    self.rss[pid] = max(self.rss.get(pid, 0.0), stats[0])
+                    self.cpu[pid] = stats[1]
+            sims = self._sim_times()
+            if len(sims) == self.robots:
+                self.progress.append((time.monotonic(), sum(sims)))
+
+    def _pids(self) -> list[int]:
+        try:
+            return list(json.loads((self.out / "launch.json").read_text())["pids"].values())
+        except (OSError, ValueError, KeyError):
+            return []
+
+    def _sim_times(self) -> list[float]:
+        sims = []
+        for path in self.out.glob("robot*.json"):
+            with contextlib.suppress(OSError, ValueError, KeyError):
+                sims.append(float(json.loads(path.read_text())["sim_time"]))
+        return sims
+
+
+def measure(n: int, args: argparse.Namespace, folder: Path) -> dict[str, float]:
+    out = folder / f"n{n}"
+    sampler = Sampler(out, n)
+    sampler.start()
+    agent_args = {"map": args.map, "mode": "exchange", "seed": args.seed,
+                  "time_limit": args.seconds, "quiet": True}
+    code, records = launch(n, agent_args, out, f"scale-{n}", echo=False)
+    sampler.done.set()
+    sampler.join()
+    if code != 0:
+        raise SystemExit(f"the {n}-robot launch failed (exit {code}); see {out}")
+    (t0, s0), (t1, s1) = sampler.progress[0], sampler.progress[-1]
+    ended = sum(r["sim_time"] for r in records)
+    # the last records are the final ones: the sampler may have missed the last seconds
+    rate = (max(s1, ended) - s0) / max(t1 - t0, 1e-9) if t1 > t0 else float("nan")
+    busy = [sum(v for k, v in r["network"].items() if k.startswith("busy_")) / 1e6
+            for r in records]
+    cpu = list(sampler.cpu.values()) or [float("nan")]
+    return {
+        "n": n,
+        "rate": rate,
+        "rss": sum(sampler.rss.values()) / max(len(sampler.rss), 1),
+        "messages": sum(r["network"].get("received", 0) / max(r["sim_time"], 1e-9)
+                        for r in records) / n,
+        "exchange_wall": 100 * sum(b / max(r["wall_time"], 1e-9)
+                                   for b, r in zip(busy, records)) / n,
+        "exchange_cpu": 100 * sum(busy) / max(sum(cpu), 1e-9),
+        "load": os.getloadavg()[0],
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--sizes", default="1,8,32", help="comma-separated swarm sizes")
+    p.add_argument("--seconds", type=float, default=30.0, help="sim seconds each swarm runs")
+    p.add_argument("--map", default="bands")
+    p.add_argument("--seed", type=int, default=1)
+    args = p.parse_args()
+    sizes = [int(v) for v in args.sizes.split(",")]
+    rows = []
+    with tempfile.TemporaryDirectory() as folder:
+        for n in sizes:
+            rows.append(measure(n, args, Path(folder)))
+            print(f"N={n} done: {rows[-1]}", flush=True)
+    base = rows[0]["rate"] if rows[0]["n"] == 1 else float("nan")
+    print(f"\n{args.map}, exchange, {args.seconds:g} sim s, seed {args.seed}, "
+          f"{os.cpu_count()} cores")
+    print("| N | robot-sim-s per wall s | vs N=1 | RSS per agent (MB) | messages per robot per "
+          "sim-s | exchange % of wall | exchange % of CPU | load average |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['n']} | {r['rate']:.1f} | {r['rate'] / base:.2f} | {r['rss']:.0f} | "
+              f"{r['messages']:.0f} | {r['exchange_wall']:.1f} | {r['exchange_cpu']:.1f} | "
+              f"{r['load']:.1f} |")
+    print("targets: at N = 32 the rate >= 0.8 of N = 1's; exchange <= 10% of an agent's time")
+
+
+if __name__ == "__main__":
+    main()
