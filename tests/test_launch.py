@@ -299,13 +299,13 @@ def test_a_radio_of_range_0_or_that_loses_every_bundle_adopts_nothing(tmp_path, 
 
 @pytest.mark.timeout(900)
 def test_a_limited_lossy_radio_hears_near_peers_and_repeats_with_its_seed(tmp_path, launches):
-    """Range 20 m and a quarter of bundles lost, from a TOML config, run twice: robots hear some
+    """Range 24 m and half the bundles heard lost, from a TOML config, run twice: robots hear some
     bundles (once near) and not others (far, or lost), and both runs give the same records."""
     config = tmp_path / "radio.toml"
-    config.write_text("[agent]\ncomm_range = 20.0\nmessage_loss = 0.25\n")
+    config.write_text("[agent]\ncomm_range = 24.0\nmessage_loss = 0.5\n")
     runs = [_radio_run(launches, tmp_path / f"run{k}", "--config", str(config))
             for k in range(2)]
-    wall = ("wall_time", "adoptions", "network", "peers")
+    wall = ("wall_time", "adoptions", "network", "peers", "max_lag")  # timing, not results
     same = [{r: {k: v for k, v in rec.items() if k not in wall} for r, rec in run.items()}
             for run in runs]
     assert same[0] == same[1]
