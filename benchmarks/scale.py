@@ -6,12 +6,17 @@ N = 1, 8, 32 by default (64 with --sizes 1,8,32,64 if memory allows).
 Per swarm size it prints:
 - rate: aggregate robot-sim-seconds per wall second in the steady part of the run (from the
   moment every robot has saved its first record to the last record; start-up excluded), and
-  that rate against N = 1's (target at N = 32: >= 0.8);
+  that rate against N = 1's (target at N = 32: >= 0.8). On a machine shared with other work the
+  wall-clock rate says more about the others than about the swarm, so it also prints each
+  agent's sim seconds per CPU second of its process (in the same steady part) and that against
+  N = 1's:
+  with the machine to itself, the aggregate rate is the cores times that, as long as there are
+  at least as many agents as cores;
 - RSS per agent: the mean over agents of each agent process's largest resident set (MB);
 - messages per robot per sim-second: messages a robot received (all kinds) over its sim time;
-- exchange share: the time an agent spent in the mesh (sending: encode, sign, put; receiving:
-  decode, check, apply; zenoh's callbacks: size, signature, rate) over its loop's wall time and
-  over its process's CPU time (target: <= 10%), from the mesh's busy_* counters;
+- exchange share: the CPU time an agent spent in the mesh (sending: encode, sign, put;
+  receiving: decode, check, apply; zenoh's callbacks: size, signature, rate), from the mesh's
+  busy_* counters, over its process's CPU time (target: <= 10%);
 - the load average when the size finished (the machine is shared: a rate depends on it).
 """
 
@@ -38,8 +43,10 @@ def process_stats(pid: int) -> tuple[float, float] | None:
         fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     except OSError:
         return None
-    rss_kb = next(int(line.split()[1]) for line in status.splitlines()
-                  if line.startswith("VmRSS:"))
+    rss_kb = next((int(line.split()[1]) for line in status.splitlines()
+                   if line.startswith("VmRSS:")), None)
+    if rss_kb is None:  # a zombie: exited, not yet reaped
+        return None
     return rss_kb / 1024, (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
 
 
@@ -52,6 +59,7 @@ class Sampler(threading.Thread):
         self.rss: dict[int, float] = {}
         self.cpu: dict[int, float] = {}
         self.progress: list[tuple[float, float]] = []  # (wall, summed sim time) once all saved
+        self.cpu_start: dict[int, float] = {}            # CPU times when all had saved
         self.done = threading.Event()
 
     def run(self) -> None:
@@ -65,6 +73,7 @@ class Sampler(threading.Thread):
             sims = self._sim_times()
             if len(sims) == self.robots:
                 self.progress.append((time.monotonic(), sum(sims)))
+                self.cpu_start = self.cpu_start or dict(self.cpu)
 
     def _pids(self) -> list[int]:
         try:
@@ -97,16 +106,18 @@ def measure(n: int, args: argparse.Namespace, folder: Path) -> dict[str, float]:
     rate = (max(s1, ended) - s0) / max(t1 - t0, 1e-9) if t1 > t0 else float("nan")
     busy = [sum(v for k, v in r["network"].items() if k.startswith("busy_")) / 1e6
             for r in records]
-    cpu = list(sampler.cpu.values()) or [float("nan")]
+    cpu = sum(sampler.cpu.values()) or float("nan")
+    steady_cpu = sum(c - sampler.cpu_start.get(pid, 0.0) for pid, c in sampler.cpu.items())
     return {
         "n": n,
         "rate": rate,
         "rss": sum(sampler.rss.values()) / max(len(sampler.rss), 1),
         "messages": sum(r["network"].get("received", 0) / max(r["sim_time"], 1e-9)
                         for r in records) / n,
-        "exchange_wall": 100 * sum(b / max(r["wall_time"], 1e-9)
-                                   for b, r in zip(busy, records)) / n,
-        "exchange_cpu": 100 * sum(busy) / max(sum(cpu), 1e-9),
+        "sim_per_cpu": (max(s1, ended) - s0) / max(steady_cpu, 1e-9),
+        "exchange_cpu": 100 * sum(busy) / cpu,
+        **{f"{part}_cpu": 100 * sum(r["network"].get(f"busy_{part}_us", 0) for r in records)
+           / 1e6 / cpu for part in ("send", "receive", "callbacks")},
         "load": os.getloadavg()[0],
     }
 
@@ -127,13 +138,16 @@ def main() -> None:
     base = rows[0]["rate"] if rows[0]["n"] == 1 else float("nan")
     print(f"\n{args.map}, exchange, {args.seconds:g} sim s, seed {args.seed}, "
           f"{os.cpu_count()} cores")
-    print("| N | robot-sim-s per wall s | vs N=1 | RSS per agent (MB) | messages per robot per "
-          "sim-s | exchange % of wall | exchange % of CPU | load average |")
-    print("|---|---|---|---|---|---|---|---|")
+    cpu_base = rows[0]["sim_per_cpu"] if rows[0]["n"] == 1 else float("nan")
+    print("| N | robot-sim-s per wall s | vs N=1 | sim-s per agent CPU-s | vs N=1 | RSS per agent "
+          "(MB) | messages per robot per sim-s | exchange % of agent CPU (send / receive / "
+          "callbacks) | load average |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['n']} | {r['rate']:.1f} | {r['rate'] / base:.2f} | {r['rss']:.0f} | "
-              f"{r['messages']:.0f} | {r['exchange_wall']:.1f} | {r['exchange_cpu']:.1f} | "
-              f"{r['load']:.1f} |")
+        print(f"| {r['n']} | {r['rate']:.1f} | {r['rate'] / base:.2f} | "
+              f"{r['sim_per_cpu']:.1f} | {r['sim_per_cpu'] / cpu_base:.2f} | {r['rss']:.0f} | "
+              f"{r['messages']:.0f} | {r['exchange_cpu']:.1f} ({r['send_cpu']:.1f} / "
+              f"{r['receive_cpu']:.1f} / {r['callbacks_cpu']:.1f}) | {r['load']:.1f} |")
     print("targets: at N = 32 the rate >= 0.8 of N = 1's; exchange <= 10% of an agent's time")
 
 

@@ -57,21 +57,22 @@ log = logging.getLogger("swarm.exchange")
 #: channel a message arrived on -> the message kind it must carry
 _KIND_OF = {**{channel: channel for channel in CHANNELS}, BEST: "trees"}
 MAX_EVENTS = 4096
-#: where an agent's time in the mesh goes: sending (encode, sign, put), receiving (decode,
+#: where an agent's CPU time in the mesh goes: sending (encode, sign, put), receiving (decode,
 #: check, apply) in its own thread, and zenoh's callbacks (size, signature, rate, queue)
 BUSY = ("send", "receive", "callbacks")
 
 
 def _timed(part: str):
-    """Add the wall time of each call of the method to the mesh's ``_busy[part]``."""
+    """Add the CPU time of each call of the method (its thread's: on a busy machine wall time
+    would count the waits for a core too) to the mesh's ``_busy[part]``."""
     def wrap(method):
         @functools.wraps(method)
         def timed(self, *args, **kwargs):
-            started = time.perf_counter()
+            started = time.thread_time()
             try:
                 return method(self, *args, **kwargs)
             finally:
-                self._busy[part] += time.perf_counter() - started
+                self._busy[part] += time.thread_time() - started
         return timed
     return wrap
 
@@ -407,8 +408,8 @@ class Mesh:
 
     def counters(self) -> dict[str, int]:
         """Inbound counters: received, decoded, dropped_<reason> (auth: no member's valid
-        signature; replay: not new), query_errors; and busy_<part>_us, the microseconds spent
-        in each of ``BUSY``."""
+        signature; replay: not new), query_errors; and busy_<part>_us, the CPU microseconds
+        spent in each of ``BUSY``."""
         self._pump()
         counts = {"received": 0, "decoded": 0}
         counts.update(self._inbox.counters())
