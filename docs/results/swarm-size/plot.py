@@ -85,6 +85,8 @@ def main() -> None:
                 ylabel="share of cells believed right")
     axes[2].set(title="exchange gain: solo's mean robot time minus exchange's,\n"
                 "in % of solo's", ylabel="%")
+    axes[0].set_ylim(0, 165)  # N = 2: the 95% CI of 2 robots (1 degree of freedom) runs off it
+    axes[1].set_ylim(0.45, 0.9)
     axes[2].axhline(0, color="black", lw=0.8)
     for ax in axes:
         ax.set_xscale("log", base=2)
