@@ -48,6 +48,32 @@ def test_trial_across_three_hosts_matches_one_host(testbed, tmp_path):
         assert records[i]["trees_adopted"] == local[i]["trees_adopted"]
 
 
+@pytest.mark.timeout(900)
+def test_32_robots_on_4_hosts_through_2_linked_routers(testbed):
+    """Four agent hosts of 8 robots each, hosts 0 and 2 on one router, 1 and 3 on the other,
+    the routers linked: every robot becomes a member of every other's swarm across the link,
+    trees cross it, and every robot ends its run."""
+    started = time.monotonic()
+    testbed.up(agents=4, robots_per_host=8, routers=2, map="bands", seed=1, time_limit=8)
+    testbed.wait(800)
+    records = testbed.records()
+    assert sorted(records) == list(range(32))
+    everyone = {f"robot{i}" for i in range(32)}
+    router_of = {f"robot{i}": (i // 8) % 2 for i in range(32)}
+    crossed = 0
+    for i, r in records.items():
+        assert r["status"] in ENDED and r["sim_time"] >= 8.0 - 1e-6, r["status"]
+        assert set(r["peers"]) == everyone - {f"robot{i}"}, sorted(r["peers"])
+        crossed += sum(seen["received"] for peer, seen in r["peers"].items()
+                       if router_of[peer] != router_of[f"robot{i}"])
+    assert crossed > 0, "no tree crossed the link between the routers"
+    figures(trial="bands seed 1, 32 robots on 4 hosts, 2 routers, 8 sim s",
+            wall=round(time.monotonic() - started, 1), trees_across_routers=crossed,
+            released=sum(e["event"] == "released" for r in records.values()
+                         for e in r["determinism"]["events"]),
+            agent_wall_max=round(max(r["wall_time"] for r in records.values()), 1))
+
+
 @pytest.mark.timeout(90)
 def test_strangers_cannot_reach_the_swarm(testbed):
     testbed.up(agents=2, map="bands", seed=1, time_limit=120)
