@@ -27,8 +27,9 @@ anyone's lockstep. Attacks (``ATTACKS``):
 - ``all``: every one of the above but ``inverted-any`` in each round (or name several, with
   commas).
 
-On SIGTERM it prints one JSON line: ``{"rounds", "sent": {what: n}, "auth": n, "replay": n}``, the
-last two the messages each receiver must drop as ``dropped_auth`` and ``dropped_replay``.
+On SIGTERM it prints one JSON line: ``{"rounds", "first", "sent": {what: n}, "auth": n,
+"replay": n}`` (``first``: the sim time of its first round), the last two the messages each
+receiver must drop as ``dropped_auth`` and ``dropped_replay``.
 """
 
 from __future__ import annotations
@@ -78,6 +79,7 @@ class Rogue:
         }
         self.sent: Counter[str] = Counter()
         self.auth = self.replay = self.rounds = 0
+        self.first: float | None = None  # the sim time of its first round
         self._seq = time.time_ns() // 1000 + 10**9  # newer than anything a member has sent
 
     # ------------------------------------------------------------------------ what it hears
@@ -126,6 +128,7 @@ class Rogue:
         if template is None:
             return
         self.rounds += 1
+        self.first = t if self.first is None else self.first
         victim, rogue = self.args.victim, ROGUE
         kinds = ([a for a in ATTACKS if a not in ("all", "inverted-any")] if attack == "all"
                  else attack.split(","))  # fmt: skip
@@ -166,8 +169,8 @@ class Rogue:
                          self.sign(self.stranger)), "a stranger's clock", "auth")  # fmt: skip
 
     def report(self) -> dict[str, Any]:
-        return {"rounds": self.rounds, "sent": dict(self.sent), "auth": self.auth,
-                "replay": self.replay}  # fmt: skip
+        return {"rounds": self.rounds, "first": self.first, "sent": dict(self.sent),
+                "auth": self.auth, "replay": self.replay}  # fmt: skip
 
 
 def constant(template: dict[str, Any], label: float, rng: np.random.Generator) -> dict[str, Any]:
