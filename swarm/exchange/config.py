@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import re
 import socket
+from collections.abc import Mapping, Sequence
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
@@ -93,22 +94,35 @@ class MeshConfig:
 
     def to_zenoh(self) -> zenoh.Config:
         """The zenoh session configuration this config stands for."""
-        if self.config_file is not None:
-            conf = zenoh.Config.from_file(self.config_file)
-        else:
-            conf = zenoh.Config()
-            conf.insert_json5("scouting/multicast/enabled", "false")
-        conf.insert_json5("mode", json.dumps(self.mode))
         listen = list(self.listen)
         if not listen and self.mode == "peer" and self.config_file is None:
             listen = [f"tcp/{LOCALHOST}:0"]
-        if listen:
-            conf.insert_json5("listen/endpoints", json.dumps(listen))
-        if self.connect:
-            conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
-        for path, value in self.extra.items():
-            conf.insert_json5(path, json.dumps(value))
-        return conf
+        return session_config(self.mode, listen, self.connect, self.config_file, self.extra)
+
+
+def session_config(
+    mode: str,
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    config_file: str | None = None,
+    extra: Mapping[str, Any] | None = None,
+) -> zenoh.Config:
+    """A zenoh configuration (every session's and router's): ``config_file`` (zenoh json5) as the
+    base, or multicast scouting off without one; then the mode, the endpoints and ``extra``
+    (``{"json/path": value}``) over it."""
+    if config_file is not None:
+        conf = zenoh.Config.from_file(config_file)
+    else:
+        conf = zenoh.Config()
+        conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("mode", json.dumps(mode))
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    for path, value in (extra or {}).items():
+        conf.insert_json5(path, json.dumps(value))
+    return conf
 
 
 _ENDPOINT = re.compile(r"[a-z][a-z0-9-]*/\S+")

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import zenoh
 
-from swarm.exchange.config import check_endpoint
+from swarm.exchange.config import check_endpoint, session_config
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 
@@ -25,17 +25,10 @@ def router_config(listen: Sequence[str] = (), config_file: str | None = None) ->
     With ``config_file`` (a zenoh json5 file) that file is the base and only the mode and the
     given ``listen`` endpoints are set over it; without, multicast scouting is off.
     """
-    if config_file is not None:
-        conf = zenoh.Config.from_file(config_file)
-    else:
-        conf = zenoh.Config()
-        conf.insert_json5("scouting/multicast/enabled", "false")
+    if config_file is None:
         listen = list(listen) or [DEFAULT_LISTEN]
-    conf.insert_json5("mode", '"router"')
-    if listen:
-        conf.insert_json5("listen/endpoints",
-                          json.dumps([check_endpoint(e, "listen") for e in listen]))
-    return conf
+    return session_config("router", [check_endpoint(e, "listen") for e in listen],
+                          config_file=config_file)
 
 
 def run_router(
