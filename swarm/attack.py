@@ -31,16 +31,18 @@ WALL_LIMIT = 600.0  # wall seconds a run may take
 
 def run(out: Path, map_name: str, seed: int, time_limit: float, attack: str | None = None,
         rate: float = 1.0, until: float = float("inf"),
-        config: Path | None = None) -> dict[str, Any]:
+        config: Path | None = None, pace: float | None = None) -> dict[str, Any]:
     """One run (``attack`` None: the honest robots alone); its records and the rogue's report.
-    ``config``: a TOML file for the robots (``swarm agent --config``)."""
+    ``config``: a TOML file for the robots (``swarm agent --config``); ``pace``: their sim s
+    per wall s at most (``--pace``: the rogue joins a running swarm, and unpaced robots may run
+    most of a short run while it starts)."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "launch.json").unlink(missing_ok=True)
     keys = provision(out / "keys", [*(f"robot{i}" for i in range(ROBOTS)), ROGUE]).parent
     tag = hashlib.blake2b(str(attack).encode(), digest_size=4).hexdigest()  # ids are short
     swarm_id = f"attack-{map_name}-{seed}-{tag}-{rate:g}".replace(":", "_")
     agent_args = {"map": map_name, "mode": "exchange", "seed": seed, "time_limit": time_limit,
-                  "quiet": True, "config": str(config) if config else None}
+                  "quiet": True, "config": str(config) if config else None, "pace": pace}
     result: dict[str, Any] = {}
 
     def honest() -> None:

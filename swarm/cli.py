@@ -183,7 +183,15 @@ def _check_map(name: str):
 def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     """`swarm agent`, `swarm launch`, `swarm demo`, `swarm config show`."""
     common = _run_options()
+    _add_agent(sub, common)
+    _add_launch_and_demo(sub, common)
+    cfg = sub.add_parser("config", help="show the effective configuration")
+    csub = cfg.add_subparsers(dest="config_command", required=True, metavar="CONFIG_COMMAND")
+    show = csub.add_parser("show", parents=[common], help="print the config as TOML")
+    show.set_defaults(run=_run_config_show)
 
+
+def _add_agent(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     agent = sub.add_parser("agent", parents=[common], help="run one robot (one process)")
     agent.add_argument("--robot", type=int, help="robot index 0..63: its start and goals")
     agent.add_argument("--swarm-id", default="local", help="swarm this robot belongs to")
@@ -211,6 +219,8 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
                        "`swarm launch` passes its own")
     agent.set_defaults(run=_run_agent)
 
+
+def _add_launch_and_demo(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     launch = sub.add_parser("launch", parents=[common], help="run N robots as processes here")
     launch.add_argument("-n", "--robots", type=int, help="number of robots (default 3)")
     launch.add_argument("--swarm-id", help="swarm id (default local)")
@@ -234,11 +244,6 @@ def _add_agent_commands(sub: argparse._SubParsersAction) -> None:
     demo.set_defaults(run=_run_demo, robots=3, swarm_id=None, out="runs/demo",
                       rerun="runs/demo/demo.rrd", resume=False, restart="off", max_restarts=3,
                       keys=None)
-
-    cfg = sub.add_parser("config", help="show the effective configuration")
-    csub = cfg.add_subparsers(dest="config_command", required=True, metavar="CONFIG_COMMAND")
-    show = csub.add_parser("show", parents=[common], help="print the config as TOML")
-    show.set_defaults(run=_run_config_show)
 
 
 class _Output:

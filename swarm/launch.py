@@ -113,6 +113,23 @@ def launch(
     if echo and ready > 5.0:
         print(f"the learner's kernels compiled in {ready:.0f} s (once on this machine)",
               file=sys.stderr, flush=True)
+    agents = _start_agents(robots, agent_args, out, swarm_id, keys, rerun, extra_peers)
+    interrupted = _supervise(agents, out, swarm_id, restart or RestartPolicy(), echo, timeout,
+                             cancel)
+    for a in agents:
+        a.reader.join(timeout=2.0)
+    if echo:
+        _show(agents, final=True)
+    records = [_record(out, a) for a in agents]
+    if rerun:
+        _merge_recording(out, agents, agent_args["map"], Path(rerun))
+    failed = interrupted or any(r["status"] in ("crashed", "missing") for r in records)
+    return (1 if failed else 0), records
+
+
+def _start_agents(robots: int, agent_args: dict[str, Any], out: Path, swarm_id: str, keys: Path,
+                  rerun: str, extra_peers: int) -> list[AgentProcess]:
+    """Start every robot's process on its own local endpoints; write their pids."""
     endpoints = local_endpoints(robots)
     agents: list[AgentProcess] = []
     try:
@@ -130,22 +147,17 @@ def launch(
     except BaseException:              # a full disk, say: no agent is left running unwatched
         stop(agents)
         raise
-    interrupted = _supervise(agents, out, swarm_id, restart or RestartPolicy(), echo, timeout,
-                             cancel)
-    for a in agents:
-        a.reader.join(timeout=2.0)
-    if echo:
-        _show(agents, final=True)
-    records = [_record(out, a) for a in agents]
-    if rerun:
-        from swarm.view import save_blueprint
-        from swarm.world.maps import load_map
+    return agents
 
-        layout = save_blueprint(out / "blueprint.rbl", [f"robot{a.robot}" for a in agents],
-                                load_map(agent_args["map"]))
-        merge_recordings([out / f"robot{a.robot}.rrd" for a in agents] + [layout], Path(rerun))
-    failed = interrupted or any(r["status"] in ("crashed", "missing") for r in records)
-    return (1 if failed else 0), records
+
+def _merge_recording(out: Path, agents: list[AgentProcess], map_name: str, to: Path) -> None:
+    """Join the robots' recordings and the layout (blueprint) into one file."""
+    from swarm.view import save_blueprint
+    from swarm.world.maps import load_map
+
+    layout = save_blueprint(out / "blueprint.rbl", [f"robot{a.robot}" for a in agents],
+                            load_map(map_name))
+    merge_recordings([out / f"robot{a.robot}.rrd" for a in agents] + [layout], to)
 
 
 def check_keys(keys: Path, robots: int) -> None:

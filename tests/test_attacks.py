@@ -12,6 +12,7 @@ from swarm import attack
 from swarm.exchange.rogue import STRANGER
 
 TIME_LIMIT = 80.0
+PACE = 4.0  # sim s per wall s: results depend on seeds only, and the rogue starts in time
 UNTIL = TIME_LIMIT - 10.0  # the forging stops here: all of it is in every robot's last counters
 #: every attack but the inverted trees, which can pass on the receiver's evidence (see
 #: docs/results/trust-signed-exchange/attacks.md)
@@ -21,14 +22,14 @@ DEFENDED = "passable,walls,impersonate,forge,replay,unsigned"
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("map_name", ["islands", "bands"])
 def test_a_rogue_peer_costs_the_honest_robots_nothing(tmp_path, map_name):
-    base = attack.run(tmp_path / "honest", map_name, 1, TIME_LIMIT)
+    base = attack.run(tmp_path / "honest", map_name, 1, TIME_LIMIT, pace=PACE)
     hit = attack.run(tmp_path / "attacked", map_name, 1, TIME_LIMIT, DEFENDED, rate=10.0,
-                     until=UNTIL)  # fmt: skip
+                     until=UNTIL, pace=PACE)  # fmt: skip
     assert base["code"] == 0 and hit["code"] == 0
     rogue = hit["rogue"]
     log = (tmp_path / "attacked" / "rogue.log").read_text()[-2000:]
-    # it joins a running swarm, when depends on the machine (robots ran 10 to 42 sim s during
-    # its start-up here): every round from its first on, for 20 sim s at least
+    # it joins a running swarm (unpaced, the robots ran 10 to 64 sim s during its start-up
+    # here): every round from its first on, for 20 sim s at least
     assert rogue is not None and rogue["first"] <= UNTIL - 20.0, (rogue, log)
     assert rogue["rounds"] >= 10 * (UNTIL - rogue["first"]) / 2 * 0.9, rogue
     for what in ("passable", "walls", "trees as the victim", "forged bye",
