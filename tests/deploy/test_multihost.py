@@ -74,7 +74,7 @@ def test_32_robots_on_4_hosts_through_2_linked_routers(testbed):
             agent_wall_max=round(max(r["wall_time"] for r in records.values()), 1))
 
 
-@pytest.mark.timeout(90)
+@pytest.mark.timeout(400)
 def test_strangers_cannot_reach_the_swarm(testbed):
     testbed.up(agents=2, map="bands", seed=1, time_limit=120)
     cfg = testbed.client_config
@@ -103,7 +103,7 @@ def test_strangers_cannot_reach_the_swarm(testbed):
     # the stranger did get in (its login is valid) and did try: 20 bundles put
     guest.wait_for("open", 15)
     guest.wait_for("put", 15, n=20)
-    testbed.wait(60)
+    testbed.wait(300)  # 120 sim s: over 60 wall s beside busy processes
     assert watcher.find("trees", agent="robot0") and watcher.find("trees", agent="robot1")
     assert not watcher.find("trees", agent="robot9"), "a stranger's trees reached the swarm"
     assert not watcher.find("joined", agent="robot9")
