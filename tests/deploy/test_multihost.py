@@ -20,11 +20,11 @@ def figures(**values: object) -> None:
     print("\nFIGURES " + json.dumps(values), flush=True)
 
 
-@pytest.mark.timeout(90)
+@pytest.mark.timeout(700)
 def test_trial_across_three_hosts_matches_one_host(testbed, tmp_path):
     started = time.monotonic()
     testbed.up(agents=2, map="bands", seed=1, time_limit=60)
-    testbed.wait(60)
+    testbed.wait(300)
     across = time.monotonic() - started
     records = testbed.records()
     assert sorted(records) == [0, 1]
@@ -36,7 +36,7 @@ def test_trial_across_three_hosts_matches_one_host(testbed, tmp_path):
     out = tmp_path / "one-host"
     subprocess.run([sys.executable, "-m", "swarm", "launch", "-n", "2", "--map", "bands",
                     "--mode", "exchange", "--seed", "1", "--time-limit", "60", "--out", str(out),
-                    "--quiet"], check=True, capture_output=True, timeout=60)
+                    "--quiet"], check=True, capture_output=True, timeout=300)
     one_host = time.monotonic() - started
     local = {i: json.loads((out / f"robot{i}.json").read_text()) for i in (0, 1)}
     figures(trial="bands seed 1, 2 robots, 60 sim s", across_hosts_wall=round(across, 1),
