@@ -94,7 +94,9 @@ PLOTS_REGION = (0.50, 1.00, 0.04, 0.73)
 PLOT_ROWS, PLOT_COLUMNS = 3, 2
 PLOT_INSIDE = (0.08, 0.60, 0.15, 0.90)           # of each plot: left of its legend, under title
 MIN_LINE = 0.05                                  # of the width: a drawn way, not a mark
-MIN_CURVE = 30                                   # pixels of a robot's colour that make its curve
+MIN_CURVE = 10         # pixels of a robot's colour that make its curve: robots that share trees
+#                        have close mean fitness, and the first robot's curve, drawn under the
+#                        others', once showed 27 px (a curve that is not drawn shows none)
 THIN = 0.0025          # of the width: erosions that wipe out a way (4 px at 1600) but no dot
 
 
