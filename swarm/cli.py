@@ -281,7 +281,7 @@ def _agent(args: argparse.Namespace, output: _Output) -> int:
     from swarm.agent.checkpoint import CheckpointError
     from swarm.agent.kernels import warm
     from swarm.agent.loop import Agent, robot_seeds
-    from swarm.agent.telemetry import Recorder
+    from swarm.agent.telemetry import Recorder, next_recording_part
     from swarm.files import remove_stale
     from swarm.world.world import World
 
@@ -305,8 +305,9 @@ def _agent(args: argparse.Namespace, output: _Output) -> int:
     if mesh_config is not None:  # loaded before it joins, so that no peer waits on the loading
         warm()
     mesh = _open_mesh(mesh_config) if mesh_config is not None else None
-    recorder = (Recorder(args.rerun, args.recording_id or args.swarm_id, agent_id, cfg.robot,
-                         connect=args.rerun_connect or None) if args.rerun else None)
+    rerun = next_recording_part(args.rerun) if args.rerun and args.resume else args.rerun
+    recorder = (Recorder(rerun, args.recording_id or args.swarm_id, agent_id, cfg.robot,
+                         connect=args.rerun_connect or None) if rerun else None)
     try:
         agent = Agent(cfg, world, gossip=mesh, recorder=recorder, out_dir=out,
                       resume=args.resume, expect_peers=args.expect_peers, progress=output.line)

@@ -12,10 +12,11 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from swarm.agent import checkpoint
-from swarm.agent.loop import Agent, robot_seeds
+from swarm.agent.loop import SHARE_XY_KEPT, Agent, robot_seeds
 from swarm.config import AgentConfig
 from swarm.launch import merge_recordings
 from swarm.world.maps import load_map
@@ -184,7 +185,8 @@ def test_a_crashed_robot_is_restarted_from_its_checkpoint(tmp_path, launches):
     every robot ends, and the killed robot's record goes on from its last checkpoint (what it
     did before the kill is kept, the resume noted with how far its peers had run on)."""
     run = launches(tmp_path / "run", "-n", "3", "--map", "islands", "--mode", "exchange",
-                   "--seed", "1", "--time-limit", "100", "--restart", "on-failure")
+                   "--seed", "1", "--time-limit", "100", "--restart", "on-failure",
+                   "--rerun", str(tmp_path / "run.rrd"))
     first = run.pids()["robot1"]
     run.wait_for(1, sim_time=20.0)
     before = json.loads((run.out / "robot1.json").read_text())
@@ -207,6 +209,12 @@ def test_a_crashed_robot_is_restarted_from_its_checkpoint(tmp_path, launches):
     assert killed["goal_times"][: len(before["goal_times"])] == before["goal_times"]
     assert killed["samples"] > before["samples"] and killed["sim_time"] > note["from"]
     assert killed["accuracy"][: len(before["accuracy"])] == before["accuracy"]
+    # what it recorded before the kill is kept: the resumed run records to a part of its own
+    assert all((run.out / name).stat().st_size > 0 for name in ("robot1.rrd", "robot1.part2.rrd"))
+    assert (tmp_path / "run.rrd").stat().st_size > 0
+    # where it was at each share instant (for the radio) is saved, and only the latest few
+    shares = [ms for ms, _, _ in checkpoint.load(run.out / "robot1.ckpt")["sharing"]["share_xy"]]
+    assert 2 <= len(shares) <= SHARE_XY_KEPT + 1 and set(np.diff(shares)) == {2000}
     print(f"\nFIGURES restart: robot1 killed after sim {before['sim_time']:.1f}, resumed at "
           f"{note['from']:.2f}, peers ahead {note['peers_ahead']}; goal times "
           + ", ".join(f"robot{r} {rec['goal_times']}" for r, rec in sorted(records.items())))

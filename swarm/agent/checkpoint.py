@@ -33,7 +33,7 @@ import numpy as np
 from swarm.files import write_atomic
 
 MAGIC = b"SWARMCKP"
-VERSION = 2                                  # 2: a whole robot (forest, world, loop), not a forest
+VERSION = 3      # 2: a whole robot (forest, world, loop); 3: and where it was at each share
 _HEADER = struct.Struct(">8sHQ32s")      # magic, version, payload bytes, blake2b-256 of payload
 _ARRAY = "__ndarray__"
 _INT = "__int__"                         # an int beyond 64 bits (a generator's state), as text

@@ -36,6 +36,9 @@ from swarm.world.task import belief_accuracy, oracle_costs
 from swarm.world.terrain import KP_CLASSES
 
 MAX_STUCK_LOG = 50          # stuck events whose (t, x, y, yaw) the record keeps
+SHARE_XY_KEPT = 10          # share periods for which it keeps where it was (a bundle is due after
+#                             one; an older one, from a peer released from the lockstep, is judged
+#                             by where the robot is now)
 
 
 class Every:
@@ -128,6 +131,17 @@ class Agent:
         self._labeler = Labeler()
         self.planner = PLANNERS[cfg.planner]()
         self._path: list[tuple[int, int]] = []      # the cells of the path being followed
+        self._init_sharing()
+        self._init_loop()
+        self._stop = False
+        self._resumed = False
+        if resume:
+            self._resume()
+
+    def _init_sharing(self) -> None:
+        """What it shares and takes: trees seen, the adoption quota, offers not yet due, the
+        radio, and the lockstep with its peers."""
+        cfg = self.cfg
         self._seen_trees: set[str] = set()
         self._quota = AdoptionQuota(per_share=cfg.share_trees)
         self._pending: list[dict[str, Any]] = []
@@ -140,11 +154,6 @@ class Agent:
             self.gossip, cfg.lag_bound, cfg.clock_period, cfg.peer_grace,
             startup_grace=cfg.startup_wait, on_change=self._membership_changed,
             stopped=lambda: self._stop)
-        self._init_loop()
-        self._stop = False
-        self._resumed = False
-        if resume:
-            self._resume()
 
     def _init_loop(self) -> None:
         """The loop's state: the goal, the next command, where it was, and its timers."""
@@ -404,6 +413,8 @@ class Agent:
     def _share(self, t: float) -> None:
         """Send the fittest trees, wait until every live peer has reached ``t``, adopt theirs."""
         self._share_xy[_ms(t)] = self._xy
+        oldest = _ms(t - SHARE_XY_KEPT * self.cfg.share_period)
+        self._share_xy = {ms: xy for ms, xy in self._share_xy.items() if ms >= oldest}
         if self.learns:
             self._publish(t)
         self.lockstep.meet(t)
@@ -517,7 +528,8 @@ class Agent:
             "recovery": self._recovery.state(),
             "labeler": self._labeler.state(),
             "sharing": {"seen_trees": sorted(self._seen_trees), "quota": self._quota.state(),
-                        "pending": self._pending},
+                        "pending": self._pending,
+                        "share_xy": [[ms, *xy] for ms, xy in sorted(self._share_xy.items())]},
             "lockstep": None if lockstep is None else lockstep.state(),
         }
 
@@ -549,6 +561,7 @@ class Agent:
         self._seen_trees = set(sharing["seen_trees"])
         self._quota.load_state(sharing["quota"])
         self._pending = list(sharing["pending"])
+        self._share_xy = {int(ms): (float(x), float(y)) for ms, x, y in sharing["share_xy"]}
         if self.lockstep is not None and state["lockstep"] is not None:
             self.lockstep.load_state(state["lockstep"])
 

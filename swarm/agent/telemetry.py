@@ -133,6 +133,30 @@ def image_transform(m: Map, north_up: bool):
                           scale=[m.cell_size, -m.cell_size, 1.0])
 
 
+def recording_parts(path: str | Path) -> list[Path]:
+    """A robot's recording files: ``path`` and, after each resume, ``STEM.partK.rrd``.
+
+    >>> import tempfile; folder = Path(tempfile.mkdtemp())
+    >>> for _ in range(3): _ = next_recording_part(folder / "robot1.rrd").write_bytes(b"rrd")
+    >>> [p.name for p in recording_parts(folder / "robot1.rrd")]
+    ['robot1.rrd', 'robot1.part2.rrd', 'robot1.part3.rrd']
+    """
+    path = Path(path)
+    numbered = {p: p.stem[len(path.stem) + len(".part"):]
+                for p in path.parent.glob(f"{path.stem}.part*{path.suffix}")}
+    return [path, *sorted((p for p, k in numbered.items() if k.isdigit()),
+                          key=lambda p: int(numbered[p]))]
+
+
+def next_recording_part(path: str | Path) -> Path:
+    """Where a resumed robot records: ``path`` if it holds nothing yet, else its next part (a
+    resume must not overwrite what the robot recorded before its stop)."""
+    path = Path(path)
+    if not path.exists() or path.stat().st_size == 0:
+        return path
+    return path.with_name(f"{path.stem}.part{len(recording_parts(path)) + 1}{path.suffix}")
+
+
 class Recorder:
     """Logs one robot to a rerun recording saved at ``path`` (and streamed to ``connect``, a
     viewer's ``rerun+http://.../proxy`` URL, when given)."""
