@@ -22,6 +22,7 @@ from typing import Any
 
 from swarm.agent.checkpoint import robot_path
 from swarm.agent.kernels import warm
+from swarm.agent.telemetry import recording_parts
 from swarm.exchange.config import local_endpoints
 from swarm.exchange.credentials import ROSTER, provision
 from swarm.files import write_atomic
@@ -157,7 +158,8 @@ def _merge_recording(out: Path, agents: list[AgentProcess], map_name: str, to: P
 
     layout = save_blueprint(out / "blueprint.rbl", [f"robot{a.robot}" for a in agents],
                             load_map(map_name))
-    merge_recordings([out / f"robot{a.robot}.rrd" for a in agents] + [layout], to)
+    parts = [p for a in agents for p in recording_parts(out / f"robot{a.robot}.rrd")]
+    merge_recordings(parts + [layout], to)
 
 
 def check_keys(keys: Path, robots: int) -> None:
@@ -179,7 +181,7 @@ def _supervise(agents: list[AgentProcess], out: Path, swarm_id: str, policy: Res
                     continue
                 a.settled = True
                 if policy.allows(a) and _restartable(a, out):
-                    _restart(a, agents, out)
+                    _restart(a, out)
                     _write_pids(out, swarm_id, agents)
             if all(a.proc.poll() is not None for a in agents):
                 return False
@@ -201,13 +203,14 @@ def _restartable(agent: AgentProcess, out: Path) -> bool:
     return agent.crashed(_saved_status(out, agent.robot))
 
 
-def _restart(agent: AgentProcess, agents: list[AgentProcess], out: Path) -> None:
-    """Start a crashed agent again, from its checkpoint if it has one, expecting only
-    the peers that are still running (those that ended will not come back)."""
+def _restart(agent: AgentProcess, out: Path) -> None:
+    """Start a crashed agent again, from its checkpoint if it has one, waiting for no peer to
+    appear: its peers ran on while it was down, those still running are members as soon as it
+    hears them (milliseconds), and one that ended meanwhile would keep it waiting
+    ``startup_wait`` for nothing."""
     agent.runs.append({"exit_code": agent.proc.returncode, "reason": agent.error,
                        "sim_time": agent.last.get("t", 0.0)})
-    live = sum(1 for a in agents if a is not agent and a.proc.poll() is None)
-    extra = ["--expect-peers", str(live)]
+    extra = ["--expect-peers", "0"]
     if robot_path(out, agent.robot).exists():
         extra.append("--resume")
     agent.start(extra)
