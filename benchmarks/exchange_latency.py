@@ -32,6 +32,8 @@ import tempfile
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -127,39 +129,52 @@ def codec_figures(offers: list[dict]) -> dict:
     return per
 
 
+def per_code(codes: tuple[int, ...] = (0, *CODES)) -> dict[int, list]:
+    """An empty list per message code (0: clock-sized messages)."""
+    return {n: [] for n in codes}
+
+
 # ------------------------------------------------------------------------------------ receiver
 
 
-def receiver(listen: str, connect: str, keys: str) -> None:
-    """Child process: take bundles over the mesh and raw puts; print JSON figures at the end."""
-    raw: dict[int, list[float]] = {n: [] for n in (0, *CODES)}  # 0: clock-sized messages
-    raw_cb: dict[int, list[float]] = {n: [] for n in (0, *CODES)}  # at zenoh's callback
-    done = []
-    raw_queue: deque = deque()
-    raw_ready = threading.Event()
+class RawTaker:
+    """Takes the raw puts like the mesh takes its messages: zenoh's callback copies the payload out
+    and hands it to a waiting thread; latency is stamped at both."""
 
-    def on_raw(sample: zenoh.Sample) -> None:
-        # like the mesh: the callback copies the payload out and hands it to a waiting thread
+    def __init__(self, done: list) -> None:
+        self.done = done
+        self.at_thread: dict[int, list[float]] = per_code()
+        self.at_callback: dict[int, list[float]] = per_code()
+        self._queue: deque = deque()
+        self._ready = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+        self._thread.start()
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
         now = time.monotonic()
         n, sent = struct.unpack("<Id", sample.attachment.to_bytes())
-        raw_cb[n].append(now - sent)
-        raw_queue.append((n, sent, sample.payload.to_bytes()))
-        raw_ready.set()
+        self.at_callback[n].append(now - sent)
+        self._queue.append((n, sent, sample.payload.to_bytes()))
+        self._ready.set()
 
-    def raw_loop() -> None:
-        while not done:
-            if not raw_ready.wait(0.2):
+    def _loop(self) -> None:
+        while not self.done:
+            if not self._ready.wait(0.2):
                 continue
-            raw_ready.clear()
+            self._ready.clear()
             now = time.monotonic()
-            while raw_queue:
-                n, sent, _ = raw_queue.popleft()
-                raw[n].append(now - sent)
+            while self._queue:
+                n, sent, _ = self._queue.popleft()
+                self.at_thread[n].append(now - sent)
 
-    raw_thread = threading.Thread(target=raw_loop, daemon=True)
-    raw_thread.start()
+    def join(self) -> None:
+        self._thread.join()
 
-    stages: dict[int, list[list[float]]] = {n: [] for n in CODES}  # per bundle, see below
+
+def time_stages() -> dict[int, list[list[float]]]:
+    """Patch the inbox and the codec to stamp each bundle from tx: its arrival at zenoh's callback
+    and the start of its decode (both from its send time), and the length of its decode."""
+    stages: dict[int, list[list[float]]] = per_code(CODES)
     arrived = [0.0]  # when zenoh's callback last handed a tree bundle to the inbox
     inbox_offer, real_decode = Inbox.offer, codec.decode
 
@@ -172,84 +187,146 @@ def receiver(listen: str, connect: str, keys: str) -> None:
         start = time.monotonic()
         message = real_decode(data)
         if message.kind == "trees" and message.sender == "tx":
-            end = time.monotonic()  # arrival, start of decode, end of decode (from send)
+            end = time.monotonic()
             stages[code_of(message.offers)].append(
                 [arrived[0] - message.sim_time, start - message.sim_time, end - start]
             )
         return message
 
     Inbox.offer, codec.decode = timed_offer, timed_decode
+    return stages
+
+
+def take(mesh: Mesh, done: list) -> tuple[dict[int, list[float]], list[float]]:
+    """Until ``done``: the latency of each clock tick and bundle taken from tx, and the arrival
+    time of each offer from the flood."""
+    ours: dict[int, list[float]] = per_code()
+    flood_arrivals: list[float] = []
+    last_clock = 0.0
+    while not done:
+        mesh.wait(0.2)
+        offers = mesh.take_trees()
+        now = time.monotonic()
+        clock = mesh.peer_clocks().get("tx", last_clock)
+        if clock != last_clock:
+            ours[0].append(time.monotonic() - clock)
+            last_clock = clock
+        bundles: dict[float, list[dict]] = {}
+        for offer in offers:
+            if offer["sender"] == "tx":
+                bundles.setdefault(offer["sim_time"], []).append(offer)
+            else:
+                flood_arrivals.append(now)
+        for sent, bundle in bundles.items():
+            ours[code_of(bundle)].append(now - sent)
+    return ours, flood_arrivals
+
+
+def receiver(listen: str, connect: str, keys: str) -> None:
+    """Child process: take bundles over the mesh and raw puts; print JSON figures at the end."""
+    done: list = []
+    raw = RawTaker(done)
+    stages = time_stages()
     config = MeshConfig(swarm_id=SWARM, agent_id="rx", listen=[listen], connect=[connect],
                         rate_limit=1e6, rate_burst=1e6, queue_size=4096)  # fmt: skip
-    ours: dict[int, list[float]] = {n: [] for n in (0, *CODES)}
-    flood: list[float] = []
-    last_clock = 0.0
     with Mesh(config, Identity.load(f"{keys}/rx.key"), Roster.load(f"{keys}/{ROSTER}")) as mesh:
         subs = [
-            mesh.session.declare_subscriber(f"{SWARM}/raw", on_raw),
+            mesh.session.declare_subscriber(f"{SWARM}/raw", raw.on_sample),
             mesh.session.declare_subscriber(f"{SWARM}/done", lambda s: done.append(1)),
         ]
         print(json.dumps({"ready": True}), flush=True)
-        while not done:
-            mesh.wait(0.2)
-            offers = mesh.take_trees()
-            now = time.monotonic()
-            clock = mesh.peer_clocks().get("tx", last_clock)
-            if clock != last_clock:
-                ours[0].append(time.monotonic() - clock)
-                last_clock = clock
-            bundles: dict[float, list[dict]] = {}
-            for offer in offers:
-                if offer["sender"] == "tx":
-                    bundles.setdefault(offer["sim_time"], []).append(offer)
-                else:
-                    flood.append(now)
-            for sent, bundle in bundles.items():
-                ours[code_of(bundle)].append(now - sent)
+        ours, flood_arrivals = take(mesh, done)
         counters = mesh.counters()
-        raw_thread.join()
+        raw.join()
         del subs
-    result = {"ours": ours, "raw": raw, "raw_cb": raw_cb, "flood": flood, "counters": counters,
-              "stages": stages}  # fmt: skip
+    result = {"ours": ours, "raw": raw.at_thread, "raw_cb": raw.at_callback,
+              "flood": flood_arrivals, "counters": counters, "stages": stages}  # fmt: skip
     print(json.dumps(result), flush=True)
 
 
 # -------------------------------------------------------------------------------------- sender
 
 
-def run(count: int, seconds: float) -> None:
-    rng = np.random.default_rng(3)
-    trees, source = make_trees(20, rng)
-    sampled_trees, _ = make_trees(20, rng, SAMPLE_FEATURES)
-    plain, sampled = offers_of(trees), offers_of(sampled_trees, rng)
+def print_codec(what: str, source: str, offers: list[dict]) -> None:
+    sizes = [len(o["tree"]["feature"]) for o in offers]
+    print(f"trees{what}: {source}, nodes per tree {min(sizes)}..{max(sizes)}")
+    figures = codec_figures(offers)
+    print(f"  encode: {figures['encode_us_per_tree_1']:.0f} us/tree (1-tree bundle), "
+          f"{figures['encode_us_per_tree_20']:.0f} us/tree (20-tree bundle)")  # fmt: skip
+    print(f"  decode: {figures['decode_us_per_tree_1']:.0f} us/tree (1-tree bundle), "
+          f"{figures['decode_us_per_tree_20']:.0f} us/tree (20-tree bundle)")  # fmt: skip
+    print(f"  20-tree bundle: {figures['bytes_20']} bytes, {figures['nodes_20']} nodes, "
+          f"{figures['bytes_per_node']:.1f} bytes/node, decode "
+          f"{figures['decode_ms_bundle_20']:.3f} ms (target < 1 ms), "
+          f"encode {figures['encode_ms_bundle_20']:.3f} ms")  # fmt: skip
+    print(f"  Ed25519: sign {figures['sign_us_bundle_1']:.0f} us (1-tree bundle), "
+          f"{figures['sign_us_bundle_20']:.0f} us (20-tree), verify "
+          f"{figures['verify_us_bundle_20']:.0f} us (20-tree); a clock tick: sign "
+          f"{figures['sign_us_clock']:.0f} us, verify {figures['verify_us_clock']:.0f} us")
 
-    def bundle(code: int) -> list[dict]:
-        return (sampled if code > SAMPLED else plain)[: code % SAMPLED]
 
-    for what, offers in (("", plain), (f" + {SAMPLES} samples x {SAMPLE_FEATURES} features",
-                                       sampled)):  # fmt: skip
-        sizes = [len(o["tree"]["feature"]) for o in offers]
-        print(f"trees{what}: {source}, nodes per tree {min(sizes)}..{max(sizes)}")
-        figures = codec_figures(offers)
-        print(f"  encode: {figures['encode_us_per_tree_1']:.0f} us/tree (1-tree bundle), "
-              f"{figures['encode_us_per_tree_20']:.0f} us/tree (20-tree bundle)")  # fmt: skip
-        print(f"  decode: {figures['decode_us_per_tree_1']:.0f} us/tree (1-tree bundle), "
-              f"{figures['decode_us_per_tree_20']:.0f} us/tree (20-tree bundle)")  # fmt: skip
-        print(f"  20-tree bundle: {figures['bytes_20']} bytes, {figures['nodes_20']} nodes, "
-              f"{figures['bytes_per_node']:.1f} bytes/node, decode "
-              f"{figures['decode_ms_bundle_20']:.3f} ms (target < 1 ms), "
-              f"encode {figures['encode_ms_bundle_20']:.3f} ms")  # fmt: skip
-        print(f"  Ed25519: sign {figures['sign_us_bundle_1']:.0f} us (1-tree bundle), "
-              f"{figures['sign_us_bundle_20']:.0f} us (20-tree), verify "
-              f"{figures['verify_us_bundle_20']:.0f} us (20-tree); a clock tick: sign "
-              f"{figures['sign_us_clock']:.0f} us, verify {figures['verify_us_clock']:.0f} us")
+def codec_us(offers: list[dict]) -> float:
+    """Median microseconds to encode ``offers`` as one bundle, plus those to decode it."""
+    data = codec.encode_trees("tx", 0, 0.0, offers)
+    return (timeit(lambda: codec.encode_trees("tx", 0, 0.0, offers), 100)
+            + timeit(lambda: codec.decode(data), 100)) * 1e6  # fmt: skip
 
-    codec_times = {}
-    for code in CODES:
-        offers = bundle(code)
-        data = codec.encode_trees("tx", 0, 0.0, offers)
-        codec_times[code] = (timeit(lambda o=offers: codec.encode_trees("tx", 0, 0.0, o), 100)
-                             + timeit(lambda d=data: codec.decode(d), 100)) * 1e6  # fmt: skip
+
+def publish_timed(mesh: Mesh, offers: list[dict], times: list[float]) -> None:
+    """Publish ``offers`` stamped with the send time; add the time publish took to ``times``."""
+    sent = time.monotonic()
+    mesh.publish_trees(offers, sent)
+    times.append(time.monotonic() - sent)
+
+
+def interleave(count: int, ours: Callable[[], None], raw_pub: zenoh.Publisher, data: bytes,
+               code: int) -> None:  # fmt: skip
+    """``count`` times: ``ours()``, then a raw put of ``data`` stamped with ``code`` and its send
+    time, 4 ms apart."""
+    for _ in range(count):
+        ours()
+        time.sleep(0.004)
+        raw_pub.put(data, attachment=struct.pack("<Id", code, time.monotonic()))
+        time.sleep(0.004)
+
+
+def send(mesh: Mesh, tx: Identity, bundles: dict[int, list[dict]], count: int
+         ) -> tuple[dict[int, int], dict[int, list[float]], dict[int, list[float]]]:  # fmt: skip
+    """``count`` clock ticks, then ``count`` bundles of each code, over the mesh, each beside a raw
+    put of the same bytes. Returns each message's bytes and, per bundle code, the in-situ times of
+    encode + put and of encode alone."""
+    raw_pub = mesh.session.declare_publisher(  # the QoS of the mesh's tree publisher
+        f"{SWARM}/raw", congestion_control=zenoh.CongestionControl.BLOCK, express=True
+    )
+    tiny = codec.encode_clock("tx", 0, 0.0, tx.sign)
+    sizes = {0: len(tiny)}
+    # the mesh's own path with a message too small to cost codec
+    interleave(count, lambda: mesh.publish_clock(time.monotonic()), raw_pub, tiny, 0)
+    publish: dict[int, list[float]] = per_code(CODES)  # encode + put, in situ
+    encodes: dict[int, list[float]] = per_code(CODES)  # encode alone, in situ
+    encode = codec.encode_trees
+
+    def timed_encode(*args):
+        start = time.monotonic()
+        data = encode(*args)
+        encodes[code_of(args[3])].append(time.monotonic() - start)
+        return data
+
+    codec.encode_trees = timed_encode
+    try:
+        for code, offers in bundles.items():
+            data = codec.encode_trees("tx", 0, 0.0, offers, tx.sign)
+            sizes[code] = len(data)
+            interleave(count, partial(publish_timed, mesh, offers, publish[code]), raw_pub, data,
+                       code)  # fmt: skip
+    finally:
+        codec.encode_trees = encode
+    return sizes, publish, encodes
+
+
+def exchange(bundles: dict[int, list[dict]], count: int, seconds: float) -> tuple:
+    """Start the receiver, send it everything (``send``), then flood it for ``seconds``. Returns
+    its figures, ``send``'s and the number of flood bundles sent."""
     plan = local_endpoints(2)
     keys = tempfile.TemporaryDirectory()
     provision(keys.name, ["tx", "rx", "flood"])
@@ -266,47 +343,20 @@ def run(count: int, seconds: float) -> None:
             deadline = time.monotonic() + 20
             while "rx" not in mesh.peers() and time.monotonic() < deadline:
                 time.sleep(0.01)
-            session = mesh.session
-            raw_pub = session.declare_publisher(  # the QoS of the mesh's tree publisher
-                f"{SWARM}/raw", congestion_control=zenoh.CongestionControl.BLOCK, express=True
-            )
-            tiny = codec.encode_clock("tx", 0, 0.0, tx.sign)
-            publish: dict[int, list[float]] = {n: [] for n in CODES}  # encode + put, in situ
-            encodes: dict[int, list[float]] = {n: [] for n in CODES}  # encode alone, in situ
-            encode = codec.encode_trees
-
-            def timed_encode(*args):
-                start = time.monotonic()
-                data = encode(*args)
-                encodes[code_of(args[3])].append(time.monotonic() - start)
-                return data
-
-            codec.encode_trees = timed_encode
-            for _ in range(count):  # the mesh's own path with a message too small to cost codec
-                mesh.publish_clock(time.monotonic())
-                time.sleep(0.004)
-                raw_pub.put(tiny, attachment=struct.pack("<Id", 0, time.monotonic()))
-                time.sleep(0.004)
-            for code in CODES:
-                offers = bundle(code)
-                data = codec.encode_trees("tx", 0, 0.0, offers, tx.sign)
-                for _ in range(count):
-                    sent = time.monotonic()
-                    mesh.publish_trees(offers, sent)
-                    publish[code].append(time.monotonic() - sent)
-                    time.sleep(0.004)
-                    raw_pub.put(data, attachment=struct.pack("<Id", code, time.monotonic()))
-                    time.sleep(0.004)
-            codec.encode_trees = encode
-            flood_sent = flood(session, plain[:5], seconds,
+            sent = send(mesh, tx, bundles, count)
+            flood_sent = flood(mesh.session, bundles[5], seconds,
                                Identity.load(f"{keys.name}/flood.key"))
             time.sleep(0.5)
-            session.put(f"{SWARM}/done", b"")
+            mesh.session.put(f"{SWARM}/done", b"")
             result = json.loads(child.stdout.readline())
     finally:
         child.wait(timeout=30)
         keys.cleanup()
+    return result, sent, flood_sent
 
+
+def print_latency(result: dict, count: int, sizes: dict[int, int], codec_times: dict[int, float]
+                  ) -> None:  # fmt: skip
     print(f"one-way latency, {count} messages each, p50 / p99 in microseconds:")
     for n in (0, *CODES):
         ours = np.array(result["ours"][str(n)]) * 1e6
@@ -315,18 +365,19 @@ def run(count: int, seconds: float) -> None:
         p50o, p99o = np.percentile(ours, [50, 99])
         p50r, p99r = np.percentile(raw, [50, 99])
         if n == 0:
-            what = f"clock tick ({len(tiny)} B)"
-            extra = ""
+            what, extra = f"clock tick ({sizes[n]} B)", ""
         else:
-            data = codec.encode_trees("tx", 0, 0.0, bundle(n), tx.sign)
-            what = f"{label(n)} ({len(data)} B)"
-            codec_us = codec_times[n]
-            extra = (f"; ours minus encode+decode ({codec_us:.0f} us): "
-                     f"{(p50o - codec_us) / p50r:.2f}x")  # fmt: skip
+            what = f"{label(n)} ({sizes[n]} B)"
+            extra = (f"; ours minus encode+decode ({codec_times[n]:.0f} us): "
+                     f"{(p50o - codec_times[n]) / p50r:.2f}x")  # fmt: skip
         print(f"  {what:34s} ours {p50o:6.0f} / {p99o:6.0f} (n={len(ours)}), "
               f"raw zenoh {p50r:5.0f} / {p99r:5.0f} (n={len(raw)}): "
               f"ours/raw at p50 {p50o / p50r:.2f}x{extra}; "
               f"raw at its callback {raw_cb:.0f}")  # fmt: skip
+
+
+def print_stages(result: dict, publish: dict[int, list[float]], encodes: dict[int, list[float]]
+                 ) -> None:  # fmt: skip
     print("where a bundle's time goes (in situ medians, us): encode | put | at the receiver's "
           "callback | decode starts | decode | taken  (from the send time)")  # fmt: skip
     for n in CODES:
@@ -335,6 +386,9 @@ def run(count: int, seconds: float) -> None:
         taken = np.median(result["ours"][str(n)]) * 1e6
         print(f"  {label(n)}: {enc:5.0f} | {pub - enc:4.0f} | {cb:5.0f} | {start:5.0f} | "
               f"{dec:5.0f} | {taken:5.0f}")  # fmt: skip
+
+
+def print_intake(result: dict, flood_sent: int, seconds: float) -> None:
     arrivals = np.array(result["flood"])
     if arrivals.size > 5:
         bundles = arrivals.size / 5
@@ -342,6 +396,21 @@ def run(count: int, seconds: float) -> None:
         print(f"intake: {rate:.0f} bundles/s of 5 trees taken by one process "
               f"({bundles:.0f} taken of {flood_sent} sent in {seconds:.0f} s; the rest dropped "
               f"oldest-first); receiver counters {result['counters']}")  # fmt: skip
+
+
+def run(count: int, seconds: float) -> None:
+    rng = np.random.default_rng(3)
+    trees, source = make_trees(20, rng)
+    sampled_trees, _ = make_trees(20, rng, SAMPLE_FEATURES)
+    plain, sampled = offers_of(trees), offers_of(sampled_trees, rng)
+    bundles = {code: (sampled if code > SAMPLED else plain)[: code % SAMPLED] for code in CODES}
+    print_codec("", source, plain)
+    print_codec(f" + {SAMPLES} samples x {SAMPLE_FEATURES} features", source, sampled)
+    codec_times = {code: codec_us(offers) for code, offers in bundles.items()}
+    result, (sizes, publish, encodes), flood_sent = exchange(bundles, count, seconds)
+    print_latency(result, count, sizes, codec_times)
+    print_stages(result, publish, encodes)
+    print_intake(result, flood_sent, seconds)
 
 
 def flood(session: zenoh.Session, offers: list[dict], seconds: float, key: Identity) -> int:
