@@ -58,10 +58,9 @@ def load() -> dict[str, dict[int, dict]]:
     return out
 
 
-def main() -> None:
-    data = load()
-    sizes = sorted(set().union(*(d.keys() for d in data.values())))
-    fig, axes = plt.subplots(1, 3, figsize=(16, 5.2), dpi=100)
+def draw_series(axes, data: dict[str, dict[int, dict]], sizes: list[int]) -> None:
+    """Each series' robot time and exploration time, accuracy, and exchange gain over solo."""
+    solo = data["solo"]
     for name, _, _, colour in SERIES:
         d = data[name]
         ns = [n for n in sizes if n in d]
@@ -70,11 +69,13 @@ def main() -> None:
                         marker="o", capsize=4, color=colour, label=name)
         axes[0].plot(ns, [d[n]["exploration"] for n in ns], ls=":", marker="x", color=colour)
         if name != "solo":
-            solo = data["solo"]
             gain = [100 * (solo[n]["robot_time"][0] - d[n]["robot_time"][0])
                     / solo[n]["robot_time"][0] for n in ns if n in solo]
             axes[2].plot([n for n in ns if n in solo], gain, marker="o", color=colour,
                          label=name)
+
+
+def label_axes(axes, sizes: list[int]) -> None:
     for n in sizes:
         axes[0].annotate(f"n={n}", (n, 5), ha="center", fontsize=8, color="grey",
                          xycoords=("data", "axes points"))
@@ -94,12 +95,21 @@ def main() -> None:
         ax.set_xlabel("robots in the swarm (N)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="best")
+
+
+def plot(data: dict[str, dict[int, dict]], sizes: list[int]) -> None:
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5.2), dpi=100)
+    draw_series(axes, data, sizes)
+    label_axes(axes, sizes)
     fig.suptitle("bands map, 1 trial (seed 0) per N and mode, 150 sim s limit; n per point = N "
                  "robots of that trial; error bars: 95% CI of the mean over those robots "
                  "(Student t)", fontsize=10)
     fig.tight_layout()
     fig.savefig(HERE / "swarm-size.png")
 
+
+def summary(data: dict[str, dict[int, dict]], sizes: list[int]) -> list[str]:
+    """The markdown table: one row per N and series."""
     lines = ["| N | mode | exploration time (s) | mean robot time (s, 95% CI) | goals per robot "
              "| final accuracy | trees adopted per robot |", "|---|---|---|---|---|---|---|"]
     for n in sizes:
@@ -110,6 +120,14 @@ def main() -> None:
                              f"{d['robot_time'][0]:.1f} ± {d['robot_time'][1]:.1f} | "
                              f"{d['goals'][0]:.2f} | {d['accuracy'][0]:.3f} | "
                              f"{d['adopted']:.1f} |")
+    return lines
+
+
+def main() -> None:
+    data = load()
+    sizes = sorted(set().union(*(d.keys() for d in data.values())))
+    plot(data, sizes)
+    lines = summary(data, sizes)
     (HERE / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
