@@ -69,7 +69,7 @@ def make_agent(args: argparse.Namespace, world_map: Map) -> tuple[World, Agent]:
 
 
 def instrument(world: World, agent: Agent, spent: dict[str, float]) -> None:
-    """Wrap each part of a tick so that its CPU time adds up in ``spent``; count physics steps."""
+    """Wrap each part of a tick so that its CPU time adds up in ``spent``."""
     agent._labeler.update = timed(spent, "sensing (labels)", agent._labeler.update)
     agent._learn = timed(spent, "learning (features + forest)", agent._learn)
     agent._refresh_belief = timed(spent, "belief (every cell's look + forest)",
