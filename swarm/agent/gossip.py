@@ -18,6 +18,8 @@ from typing import Any, Protocol
 
 RETICK_WALL = 1.0  # wall seconds between repeats of its clock while it waits (a safety net:
 #                    the mesh answers a newcomer's token with its clock at once)
+LOOK_WALL = 0.01  # at most this many wall seconds between looks at the peers while it waits
+#                   with no message arriving (a peer's token going wakes no one)
 EPSILON = 1e-6  # sim seconds: sums of control periods that should meet differ in their last bits
 
 
@@ -45,6 +47,9 @@ class Gossip(Protocol):
 
     def peers(self) -> set[str]:
         """Ids of the peers alive now."""
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until a message arrives (True) or ``timeout`` wall seconds pass (False)."""
 
     def counters(self) -> dict[str, int]:
         """Inbound message counters by reason (received, decoded, dropped_*)."""
@@ -166,7 +171,9 @@ class Lockstep:
             if now >= next_tick:
                 self.gossip.publish_clock(t)
                 next_tick = now + RETICK_WALL
-            wallclock.sleep(0.0005)
+            # woken by a message, not a poll (32 robots that slept 0.5 ms a look starved
+            # each other of CPU)
+            self.gossip.wait(LOOK_WALL)
 
     def _watch(self, clocks: dict[str, float], t: float, now: float) -> None:
         """Note when each member's clock last moved; release one first heard far behind, and
