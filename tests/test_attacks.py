@@ -12,7 +12,8 @@ from swarm import attack
 from swarm.exchange.rogue import STRANGER
 
 TIME_LIMIT = 80.0
-PACE = 4.0  # sim s per wall s: results depend on seeds only, and the rogue starts in time
+PACE = 4.0  # sim s per wall s of the attacked run: results depend on seeds only (the honest
+#            run beside it goes as fast as it can), and the rogue starts in time
 UNTIL = TIME_LIMIT - 10.0  # the forging stops here: all of it is in every robot's last counters
 #: every attack but the inverted trees, which can pass on the receiver's evidence (see
 #: docs/results/trust-signed-exchange/attacks.md)
@@ -22,7 +23,7 @@ DEFENDED = "passable,walls,impersonate,forge,replay,unsigned"
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("map_name", ["islands", "bands"])
 def test_a_rogue_peer_costs_the_honest_robots_nothing(tmp_path, map_name):
-    base = attack.run(tmp_path / "honest", map_name, 1, TIME_LIMIT, pace=PACE)
+    base = attack.run(tmp_path / "honest", map_name, 1, TIME_LIMIT)
     hit = attack.run(tmp_path / "attacked", map_name, 1, TIME_LIMIT, DEFENDED, rate=10.0,
                      until=UNTIL, pace=PACE)  # fmt: skip
     assert base["code"] == 0 and hit["code"] == 0
