@@ -69,7 +69,7 @@ def scenarios(name: str, params: dict, X_test: np.ndarray):
         if i % 300 == 299:
             yield name, "learn_one", i + 1, fingerprint(g, X_test)
     for m in f.fittest(3):
-        g.adopt(m.tree.to_dict(), "peer", m.fitness, m.samples)
+        g.adopt(m.tree.to_dict(), "peer", m.samples)  # judged on its evidence, not its fitness
     yield name, "adopted", 3, fingerprint(g, X_test)
     restored = EvolutionaryForest.from_state(g.state_dict())
     for forest, tag in ((g, "learning on"), (restored, "restored, learning on")):

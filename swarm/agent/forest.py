@@ -339,7 +339,7 @@ class EvolutionaryForest:
         (by default the largest tree, or ``max_nodes + 2``)."""
         if vseg is None:
             vseg = max(max(t.size for t in trees), self.max_nodes + 2)
-        need = max(max(t._feature.shape[0], 4 * t.n_nodes + 4) for t in trees)
+        need = max(max(t.capacity, 4 * t.n_nodes + 4) for t in trees)
         pack = PackedForest(self.n_trees, vseg, len(self._classes), seg=max(seg, need))
         for i, tree in enumerate(trees):
             cols = np.array([self._fidx[f] for f in tree.features], dtype=np.int64)

@@ -134,15 +134,12 @@ class PackedForest:
         from swarm.agent.tree import Tree  # the tree module grows trees with this pack
 
         n, live, cap, renum = (int(v) for v in self.meta[i, :4])
-        tree = Tree(self.features[i], self.classes[i], capacity=cap)
-        tree._feature[:n] = self.nodes[K.FEAT, i, :n]
-        tree._left[:n] = self.nodes[K.LEFT, i, :n]
-        tree._right[:n] = self.nodes[K.RIGHT, i, :n]
-        tree._depth[:n] = self.nodes[K.DEPTH, i, :n]
-        tree._threshold[:n] = self.thr[i, :n]
-        tree._counts[:n] = self.counts[i, :n][:, self.tree_classes(i)]
-        tree._n, tree._n_live, tree._compactions = n, live, renum
-        return tree
+        state = {"features": self.features[i], "classes": self.classes[i],
+                 "feature": self.nodes[K.FEAT, i, :n], "threshold": self.thr[i, :n],
+                 "left": self.nodes[K.LEFT, i, :n], "right": self.nodes[K.RIGHT, i, :n],
+                 "depth": self.nodes[K.DEPTH, i, :n],
+                 "counts": self.counts[i, :n][:, self.tree_classes(i)], "n_live": live}
+        return Tree.from_state(state, capacity=cap, renumberings=renum)
 
     def refresh(self, i: int, max_nodes: int) -> None:
         K.refresh(self.nodes, self.thr, self.counts, self.meta, i, self.vseg, max_nodes)

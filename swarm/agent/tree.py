@@ -458,17 +458,17 @@ class Tree:
         }
 
     @classmethod
-    def from_state(cls, s: dict[str, Any]) -> Tree:
-        """The tree :meth:`state` describes, slot for slot."""
+    def from_state(cls, s: dict[str, Any], capacity: int = 0, renumberings: int = 0) -> Tree:
+        """The tree :meth:`state` describes, slot for slot (in ``capacity`` slots, if more)."""
         n = len(s["feature"])
-        tree = cls(s["features"], s["classes"], capacity=n)
-        tree._feature[:] = np.asarray(s["feature"], np.int32)
-        tree._threshold[:] = np.asarray(s["threshold"], np.float64)
-        tree._left[:] = np.asarray(s["left"], np.int32)
-        tree._right[:] = np.asarray(s["right"], np.int32)
-        tree._depth[:] = np.asarray(s["depth"], np.int32)
-        tree._counts[:] = np.asarray(s["counts"], np.float64).reshape(n, len(tree.classes))
-        tree._n, tree._n_live = n, int(s["n_live"])
+        tree = cls(s["features"], s["classes"], capacity=max(n, capacity))
+        tree._feature[:n] = np.asarray(s["feature"], np.int32)
+        tree._threshold[:n] = np.asarray(s["threshold"], np.float64)
+        tree._left[:n] = np.asarray(s["left"], np.int32)
+        tree._right[:n] = np.asarray(s["right"], np.int32)
+        tree._depth[:n] = np.asarray(s["depth"], np.int32)
+        tree._counts[:n] = np.asarray(s["counts"], np.float64).reshape(n, len(tree.classes))
+        tree._n, tree._n_live, tree._compactions = n, int(s["n_live"]), renumberings
         return tree
 
     def __repr__(self) -> str:
