@@ -1,7 +1,7 @@
 """What a swarm costs per robot as it grows: N exchange robots launched on this machine, for
 N = 1, 8, 32 by default (64 with --sizes 1,8,32,64 if memory allows).
 
-    .venv/bin/python benchmarks/scale.py [--sizes 1,8,32] [--seconds 30] [--map bands]
+    .venv/bin/python benchmarks/scale.py [--sizes 1,8,32] [--seconds 120] [--map bands]
 
 Per swarm size it prints:
 - rate: aggregate robot-sim-seconds per wall second in the steady part of the run (from the
@@ -125,7 +125,7 @@ def measure(n: int, args: argparse.Namespace, folder: Path) -> dict[str, float]:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--sizes", default="1,8,32", help="comma-separated swarm sizes")
-    p.add_argument("--seconds", type=float, default=30.0, help="sim seconds each swarm runs")
+    p.add_argument("--seconds", type=float, default=120.0, help="sim seconds each swarm runs")
     p.add_argument("--map", default="bands")
     p.add_argument("--seed", type=int, default=1)
     args = p.parse_args()
@@ -135,10 +135,11 @@ def main() -> None:
         for n in sizes:
             rows.append(measure(n, args, Path(folder)))
             print(f"N={n} done: {rows[-1]}", flush=True)
-    base = rows[0]["rate"] if rows[0]["n"] == 1 else float("nan")
+    base = rows[0]["rate"] if rows[0]["n"] == 1 and rows[0]["rate"] > 0 else float("nan")
     print(f"\n{args.map}, exchange, {args.seconds:g} sim s, seed {args.seed}, "
           f"{os.cpu_count()} cores")
-    cpu_base = rows[0]["sim_per_cpu"] if rows[0]["n"] == 1 else float("nan")
+    cpu_base = (rows[0]["sim_per_cpu"] if rows[0]["n"] == 1 and rows[0]["sim_per_cpu"] > 0
+                else float("nan"))  # a run too short for two samples of its steady part
     print("| N | robot-sim-s per wall s | vs N=1 | sim-s per agent CPU-s | vs N=1 | RSS per agent "
           "(MB) | messages per robot per sim-s | exchange % of agent CPU (send / receive / "
           "callbacks) | load average |")
