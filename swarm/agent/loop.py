@@ -164,7 +164,10 @@ class Agent:
         self._every = {name: Every(period) for name, period in (
             ("share", cfg.share_period), ("replan", cfg.replan_period),
             ("telemetry", cfg.telemetry_period), ("checkpoint", cfg.checkpoint_period),
-            ("progress", cfg.progress_period))}
+            ("progress", cfg.progress_period),
+            # its pose to its peers once a share period: every peer checks the signature of
+            # each, and no agent acts on them (they are for watchers)
+            ("pose", cfg.share_period))}
         self._every["surprise"] = Every(cfg.surprise_period, after_use=True)
         self._every["forest_log"] = Every(cfg.forest_log_period, after_use=True)
 
@@ -595,7 +598,7 @@ class Agent:
         self.telemetry.pose(obs.time, obs.x, obs.y, obs.yaw)
         self.telemetry.learning(obs.time, self.record.accuracy[-1][1], self.record.samples,
                                 self.record.trees_adopted)
-        if self.gossip is not None:
+        if self.gossip is not None and self._every["pose"].due(obs.time):
             self.gossip.publish_pose(obs.time, obs.x, obs.y, obs.yaw)
         if not (self.learns and self.recording) or not self._every["forest_log"].due(obs.time):
             return
