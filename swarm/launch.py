@@ -181,7 +181,7 @@ def _supervise(agents: list[AgentProcess], out: Path, swarm_id: str, policy: Res
                     continue
                 a.settled = True
                 if policy.allows(a) and _restartable(a, out):
-                    _restart(a, out)
+                    _restart(a, agents, out)
                     _write_pids(out, swarm_id, agents)
             if all(a.proc.poll() is not None for a in agents):
                 return False
@@ -203,14 +203,14 @@ def _restartable(agent: AgentProcess, out: Path) -> bool:
     return agent.crashed(_saved_status(out, agent.robot))
 
 
-def _restart(agent: AgentProcess, out: Path) -> None:
-    """Start a crashed agent again, from its checkpoint if it has one, waiting for no peer to
-    appear: its peers ran on while it was down, those still running are members as soon as it
-    hears them (milliseconds), and one that ended meanwhile would keep it waiting
-    ``startup_wait`` for nothing."""
+def _restart(agent: AgentProcess, agents: list[AgentProcess], out: Path) -> None:
+    """Start a crashed agent again, from its checkpoint if it has one, expecting only the peers
+    that are still running (those that ended will not come back; one that ends while it starts
+    holds a resumed robot no longer than ``peer_grace``)."""
     agent.runs.append({"exit_code": agent.proc.returncode, "reason": agent.error,
                        "sim_time": agent.last.get("t", 0.0)})
-    extra = ["--expect-peers", "0"]
+    live = sum(1 for a in agents if a is not agent and a.proc.poll() is None)
+    extra = ["--expect-peers", str(live)]
     if robot_path(out, agent.robot).exists():
         extra.append("--resume")
     agent.start(extra)

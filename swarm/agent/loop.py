@@ -201,7 +201,10 @@ class Agent:
         obs = self.world.observe() if self._resumed else self.world.reset()
         self._telemetry_terrain()
         if self.lockstep is not None and self.expect_peers > 0:
-            self.lockstep.join(self.expect_peers, self.cfg.startup_wait)
+            # a resumed robot's peers are running (heard within milliseconds) or ended while it
+            # was down (they never appear): it waits for them no longer than a peer's grace
+            self.lockstep.join(self.expect_peers,
+                               self.cfg.peer_grace if self._resumed else self.cfg.startup_wait)
         if not self._resumed:
             self._xy = (obs.x, obs.y)
             self._refresh_belief(obs.time)
