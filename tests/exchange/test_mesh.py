@@ -197,8 +197,8 @@ def test_two_meshes_in_one_process_see_each_other_and_goodbye_removes_at_once():
         b.publish_pose(2.0, 1.0, 2.0, 0.5)
         b.publish_clock(2.0)
         # the pose may be dropped under congestion and the clock never is, so they need not
-        # arrive in the order sent: wait for both
-        both = lambda: "b" in a.peer_poses() and "b" in a.peer_clocks()  # noqa: E731
+        # arrive in the order sent: wait for both (b's clock is there from its join, at 0)
+        both = lambda: "b" in a.peer_poses() and a.peer_clocks().get("b") == 2.0  # noqa: E731
         while not both() and time.monotonic() < deadline:
             time.sleep(0.01)
         assert a.peer_poses()["b"] == (2.0, 1.0, 2.0, 0.5) and a.peer_clocks() == {"b": 2.0}
