@@ -17,6 +17,7 @@ one log call costs about 40 us.
 
 from __future__ import annotations
 
+import re
 import time as wallclock
 from collections.abc import Sequence
 from pathlib import Path
@@ -142,10 +143,14 @@ def recording_parts(path: str | Path) -> list[Path]:
     ['robot1.rrd', 'robot1.part2.rrd', 'robot1.part3.rrd']
     """
     path = Path(path)
-    numbered = {p: p.stem[len(path.stem) + len(".part"):]
-                for p in path.parent.glob(f"{path.stem}.part*{path.suffix}")}
-    return [path, *sorted((p for p, k in numbered.items() if k.isdigit()),
-                          key=lambda p: int(numbered[p]))]
+    return [path, *(p for _, p in _numbered_parts(path))]
+
+
+def _numbered_parts(path: Path) -> list[tuple[int, Path]]:
+    """``(K, STEM.partK.rrd)`` of every part there, by K."""
+    part = re.compile(rf"{re.escape(path.stem)}\.part(\d+){re.escape(path.suffix)}")
+    found = (part.fullmatch(p.name) for p in path.parent.glob(f"{path.stem}.part*"))
+    return sorted((int(m[1]), path.with_name(m[0])) for m in found if m)
 
 
 def next_recording_part(path: str | Path) -> Path:
@@ -154,7 +159,8 @@ def next_recording_part(path: str | Path) -> Path:
     path = Path(path)
     if not path.exists() or path.stat().st_size == 0:
         return path
-    return path.with_name(f"{path.stem}.part{len(recording_parts(path)) + 1}{path.suffix}")
+    last = max((k for k, _ in _numbered_parts(path)), default=1)
+    return path.with_name(f"{path.stem}.part{last + 1}{path.suffix}")
 
 
 class Recorder:
