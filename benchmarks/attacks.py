@@ -39,7 +39,7 @@ def row(name: str, rate: float, honest: list[dict], attacked: list[dict], rogue:
     taken = "/".join(f"{a['rogue_adopted']} of {a['rogue_received']}" for a in attacked)
     auth = "/".join(str(a["dropped_auth"]) for a in attacked)
     replay = "/".join(str(a["dropped_replay"]) for a in attacked)
-    sent = f"{rogue['auth']} / {rogue['replay']}" if rogue else "-"
+    sent = f"{rogue['auth']} / {rogue['replay']}" if rogue and "auth" in rogue else "-"
     ok = "yes" if change["time"] <= 0.10 and change["accuracy_points"] <= 2.0 else "NO"
     return (f"| {name} | {rate:g}x | {times} | {accuracy} | {change['time']:+.1%} | "
             f"{change['accuracy_points']:.2f} | {ok} | {taken} | {auth} | {replay} | {sent} |")

@@ -27,6 +27,7 @@ from swarm.launch import launch
 ROBOTS = 3
 SILENT = "silent"  # the attack of a member that joins and never ticks
 WALL_LIMIT = 600.0  # wall seconds a run may take
+REPORT = "rogue.json"  # the rogue's report, in the run's folder
 
 
 def run(out: Path, map_name: str, seed: int, time_limit: float, attack: str | None = None,
@@ -52,13 +53,15 @@ def run(out: Path, map_name: str, seed: int, time_limit: float, attack: str | No
 
     thread = threading.Thread(target=honest)
     thread.start()
-    rogue = None
+    rogue = report = None
     try:
         if attack is not None:
             rogue = _start_rogue(out, swarm_id, keys, attack, rate, until, thread)
     finally:
         thread.join()
-        report = _stop_rogue(rogue)
+        if rogue is not None:
+            code = _stop_rogue(rogue)
+            report = None if attack == SILENT else _report(out, code)
     return {"records": result.get("records", []), "code": result.get("code", 1),
             "rogue": report}
 
@@ -75,25 +78,28 @@ def _start_rogue(out: Path, swarm_id: str, keys: Path, attack: str, rate: float,
     if attack == SILENT:
         argv = [sys.executable, "-m", "swarm.exchange.silent", *common, "--freeze-at", str(until)]
     else:
+        (out / REPORT).unlink(missing_ok=True)
         argv = [sys.executable, "-m", "swarm.exchange.rogue", attack, *common, "--rate",
-                str(rate), "--until", str(until)]
+                str(rate), "--until", str(until), "--report", str(out / REPORT)]
     log = open(out / "rogue.log", "w")  # noqa: SIM115 - the child owns it
-    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=log, text=True,
-                            start_new_session=True)
+    return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
 
 
-def _stop_rogue(rogue: subprocess.Popen | None) -> dict[str, Any] | None:
-    if rogue is None:
-        return None
+def _stop_rogue(rogue: subprocess.Popen) -> int:
+    """SIGTERM the rogue (SIGKILL after 20 s); its exit code."""
     if rogue.poll() is None:
         rogue.send_signal(signal.SIGTERM)
     try:
-        output, _ = rogue.communicate(timeout=20)
+        return rogue.wait(timeout=20)
     except subprocess.TimeoutExpired:
         rogue.kill()
-        output, _ = rogue.communicate()
-    lines = [json.loads(line) for line in output.splitlines() if line.startswith("{")]
-    return next((line for line in reversed(lines) if "sent" in line), None)
+        return rogue.wait()
+
+
+def _report(out: Path, code: int) -> dict[str, Any]:
+    """The rogue's report, with its exit code (only that if it wrote none)."""
+    path = out / REPORT
+    return {**(json.loads(path.read_text()) if path.exists() else {}), "exit": code}
 
 
 def summary(run_result: dict[str, Any], time_limit: float) -> list[dict[str, Any]]:

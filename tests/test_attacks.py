@@ -31,7 +31,7 @@ def test_a_rogue_peer_costs_the_honest_robots_nothing(tmp_path, map_name):
     log = (tmp_path / "attacked" / "rogue.log").read_text()[-2000:]
     # it joins a running swarm (unpaced, the robots ran 10 to 64 sim s during its start-up
     # here): every round from its first on, for 20 sim s at least
-    assert rogue is not None and rogue["first"] <= UNTIL - 20.0, (rogue, log)
+    assert rogue.get("first") is not None and rogue["first"] <= UNTIL - 20.0, (rogue, log)
     assert rogue["rounds"] >= 10 * (UNTIL - rogue["first"]) / 2 * 0.9, rogue
     for what in ("passable", "walls", "trees as the victim", "forged bye",
                  "forged clock", "replayed trees", "replayed clock", "unsigned clock"):

@@ -27,9 +27,13 @@ anyone's lockstep. Attacks (``ATTACKS``):
 - ``all``: every one of the above but ``inverted-any`` in each round (or name several, with
   commas).
 
-On SIGTERM it prints one JSON line: ``{"rounds", "first", "sent": {what: n}, "auth": n,
-"replay": n}`` (``first``: the sim time of its first round), the last two the messages each
-receiver must drop as ``dropped_auth`` and ``dropped_replay``.
+Its report, ``{"rounds", "first", "sent": {what: n}, "auth": n, "replay": n}`` (``first``: the
+sim time of its first round; the last two the messages each receiver must drop as
+``dropped_auth`` and ``dropped_replay``), goes to the file ``--report``: rewritten atomically
+after every round at most every ``REPORT_EVERY`` wall seconds, and when it stops on SIGTERM, so
+that a rogue that cannot stop (killed after its session hung) has still reported its rounds. Its
+log (stderr) says when it opened its session, sent its first round (on the first bundle it
+heard) and stopped.
 """
 
 from __future__ import annotations
@@ -50,6 +54,7 @@ import zenoh
 from swarm.exchange import codec
 from swarm.exchange.config import MeshConfig
 from swarm.exchange.credentials import Identity
+from swarm.files import write_atomic
 
 ROGUE = "rogue"
 STRANGER = "mallory"
@@ -58,6 +63,7 @@ ATTACKS = ("passable", "walls", "inverted", "inverted-any", "impersonate", "forg
 RICH = 3  # classes an honest tree must know to be inverted by "inverted"
 #: sim seconds of the victim's messages kept for replays (what is resent is this old)
 REPLAY_AGE = 4.0
+REPORT_EVERY = 0.5  # wall seconds between two writes of the report while it attacks
 
 
 class Rogue:
@@ -172,6 +178,9 @@ class Rogue:
         return {"rounds": self.rounds, "first": self.first, "sent": dict(self.sent),
                 "auth": self.auth, "replay": self.replay}  # fmt: skip
 
+    def save_report(self) -> None:
+        write_atomic(self.args.report, json.dumps(self.report()).encode())
+
 
 def constant(template: dict[str, Any], label: float, rng: np.random.Generator) -> dict[str, Any]:
     """``template``'s tree knowing only ``label``: every leaf's counts moved to it, every sample
@@ -208,22 +217,39 @@ def run(args: argparse.Namespace) -> None:
         if {"forge", "all"} & set(args.attack.split(",")):
             tokens = [session.liveliness().declare_token(f"{rogue.prefix}/alive/{agent}")
                       for agent in (args.victim, STRANGER)]  # fmt: skip
+        log("session open")
         print(json.dumps({"ready": True}), flush=True)
-        period = args.share_period / args.rate
-        next_round = None
-        while not stop.wait(0.001):
-            with rogue.lock:
-                t, ready = rogue.sim_time, rogue.template is not None
-            if not ready or t >= args.until:
-                continue
-            next_round = t if next_round is None else next_round
-            if t >= next_round:
-                rogue.round(args.attack)
-                next_round += period
-        # printed before the session closes: closing may hang on peers that are gone, and a
-        # rogue killed then has still reported
-        print(json.dumps(rogue.report()), flush=True)
+        attack(rogue, stop)
+        log(f"stopped at sim {rogue.sim_time:g} after {rogue.rounds} rounds")
+        # written before the session closes: closing may hang on peers that are gone
+        rogue.save_report()
         del subs, tokens
+
+
+def attack(rogue: Rogue, stop: threading.Event) -> None:
+    """A round every ``share_period / rate`` sim s from the first bundle heard, to ``--until``."""
+    args = rogue.args
+    period = args.share_period / args.rate
+    next_round = None
+    saved = time.monotonic()
+    while not stop.wait(0.001):
+        with rogue.lock:
+            t, ready = rogue.sim_time, rogue.template is not None
+        if not ready or t >= args.until:
+            continue
+        if next_round is None:
+            log(f"first round at sim {t:g}")
+            next_round = t
+        if t >= next_round:
+            rogue.round(args.attack)
+            next_round += period
+            if time.monotonic() - saved >= REPORT_EVERY:
+                rogue.save_report()
+                saved = time.monotonic()
+
+
+def log(line: str) -> None:
+    print(f"rogue: {line}", file=sys.stderr, flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -238,6 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--share-period", type=float, default=2.0)
     parser.add_argument("--until", type=float, default=float("inf"), help="last sim second")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--report", required=True, help="the JSON file of what it sent")
     args = parser.parse_args(argv)
     unknown = set(args.attack.split(",")) - set(ATTACKS)
     if unknown:
