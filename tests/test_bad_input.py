@@ -53,7 +53,7 @@ CASES = [
     ("[forest] k = -3 (experiment)", ["experiment", "--config", "k-negative.toml", "--out",
                                       "exp"]),
     ("--out under a regular file", ["launch", "--out", "a-file/run"]),
-    ("--out is a regular file", ["agent", "--out", "a-file"]),
+    ("--out is a regular file", ["agent", "--mode", "solo", "--out", "a-file"]),
     ("--out on a read-only path", ["launch", "--out", "read-only/run"]),
     ("--out on a read-only path (experiment)", ["experiment", "--out", "read-only/exp"]),
     ("--rerun under a regular file", ["launch", "--rerun", "a-file/all.rrd"]),
@@ -205,7 +205,7 @@ def test_the_refusals_name_what_was_wrong(workdir):
     said = {what: _run(workdir, what, argv)["err"] for what, argv in CASES
             if what in ("[forest] k = -3", "--resume: 16 bytes flipped", "agent --connect garbage",
                         "--resume: wrong shape (no 'rng')", "experiment without its extras",
-                        "--resume: another run's checkpoint")}
+                        "--resume: another run's checkpoint", "--out is a regular file")}
     assert said["[forest] k = -3"] == "swarm: error: forest.k: must be >= 1, got -3\n"
     assert "flipped/robot0.ckpt is corrupt: its checksum does not match" in said[
         "--resume: 16 bytes flipped"]
@@ -213,6 +213,8 @@ def test_the_refusals_name_what_was_wrong(workdir):
     assert "no-rng/robot0.ckpt has the wrong shape: missing 'rng'" in said[
         "--resume: wrong shape (no 'rng')"]
     assert "needs scipy and matplotlib" in said["experiment without its extras"]
+    assert "--out: cannot make folder a-file: a file is in the way" in said[
+        "--out is a regular file"]
     assert ("other/robot0.ckpt has the wrong shape: it is of robot 0 on bands, solo, seed 0; "
             "this run is robot 0 on bands, solo, seed 7") in said[
                 "--resume: another run's checkpoint"]
