@@ -86,12 +86,15 @@ def _start_rogue(out: Path, swarm_id: str, keys: Path, attack: str, rate: float,
 
 
 def _stop_rogue(rogue: subprocess.Popen) -> int:
-    """SIGTERM the rogue (SIGKILL after 20 s); its exit code."""
+    """SIGTERM the rogue; its exit code. One still running 20 s later is sent SIGUSR1 (the
+    rogue writes its threads' stacks to its log) and killed."""
     if rogue.poll() is None:
         rogue.send_signal(signal.SIGTERM)
     try:
         return rogue.wait(timeout=20)
     except subprocess.TimeoutExpired:
+        rogue.send_signal(signal.SIGUSR1)
+        time.sleep(1.0)
         rogue.kill()
         return rogue.wait()
 

@@ -33,12 +33,13 @@ sim time of its first round; the last two the messages each receiver must drop a
 after every round at most every ``REPORT_EVERY`` wall seconds, and when it stops on SIGTERM, so
 that a rogue that cannot stop (killed after its session hung) has still reported its rounds. Its
 log (stderr) says when it opened its session, sent its first round (on the first bundle it
-heard) and stopped.
+heard) and stopped, and holds every thread's stack if it crashed or was sent SIGUSR1.
 """
 
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import json
 import signal
 import sys
@@ -208,6 +209,8 @@ def run(args: argparse.Namespace) -> None:
     conf = MeshConfig(swarm_id=args.swarm_id, agent_id=ROGUE, connect=args.connect).to_zenoh()
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    faulthandler.enable()  # a crash, and SIGUSR1 (a hang), print every thread's stack to the log
+    faulthandler.register(signal.SIGUSR1)
     with zenoh.open(conf) as session:
         rogue = Rogue(args, session)
         subs = [session.declare_subscriber(f"{rogue.prefix}/{ch}/*", rogue.hear,
