@@ -56,6 +56,7 @@ from swarm.exchange import codec
 from swarm.exchange.config import MeshConfig
 from swarm.exchange.credentials import Identity
 from swarm.files import write_atomic
+from swarm.signals import StopFlag
 
 ROGUE = "rogue"
 STRANGER = "mallory"
@@ -207,8 +208,7 @@ def inverted(template: dict[str, Any], rng: np.random.Generator) -> dict[str, An
 
 def run(args: argparse.Namespace) -> None:
     conf = MeshConfig(swarm_id=args.swarm_id, agent_id=ROGUE, connect=args.connect).to_zenoh()
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stop = StopFlag(signal.SIGTERM)
     faulthandler.enable()  # a crash, and SIGUSR1 (a hang), print every thread's stack to the log
     faulthandler.register(signal.SIGUSR1)
     with zenoh.open(conf) as session:
@@ -229,13 +229,13 @@ def run(args: argparse.Namespace) -> None:
         del subs, tokens
 
 
-def attack(rogue: Rogue, stop: threading.Event) -> None:
+def attack(rogue: Rogue, stop: StopFlag) -> None:
     """A round every ``share_period / rate`` sim s from the first bundle heard, to ``--until``."""
     args = rogue.args
     period = args.share_period / args.rate
     next_round = None
     saved = time.monotonic()
-    while not stop.wait(0.001):
+    while not stop.sleep(0.001):
         with rogue.lock:
             t, ready = rogue.sim_time, rogue.template is not None
         if not ready or t >= args.until:

@@ -9,12 +9,12 @@ from __future__ import annotations
 import json
 import signal
 import sys
-import threading
 from collections.abc import Sequence
 
 import zenoh
 
 from swarm.exchange.config import check_endpoint, session_config
+from swarm.signals import StopFlag
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 
@@ -31,26 +31,17 @@ def router_config(listen: Sequence[str] = (), config_file: str | None = None) ->
                           config_file=config_file)
 
 
-def run_router(
-    listen: Sequence[str] = (),
-    config_file: str | None = None,
-    stop: threading.Event | None = None,
-) -> int:
-    """Run a router until SIGINT/SIGTERM (or ``stop`` is set); prints one ready line."""
-    stop = stop or threading.Event()
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, lambda *_: stop.set())
+def run_router(listen: Sequence[str] = (), config_file: str | None = None) -> int:
+    """Run a router until SIGINT/SIGTERM; prints one ready line."""
     conf = router_config(listen, config_file)
     endpoints = " ".join(json.loads(conf.get_json("listen/endpoints") or "null") or ["(defaults)"])
+    stop = StopFlag(signal.SIGINT, signal.SIGTERM)
     try:
         with zenoh.open(conf) as session:
             print(f"swarm router {session.info.zid()} listening on {endpoints}", flush=True)
-            while not stop.wait(0.2):
+            while not stop.sleep(0.2):
                 pass
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        stop.restore()
     print("swarm router stopped", file=sys.stderr, flush=True)
     return 0

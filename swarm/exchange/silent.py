@@ -17,12 +17,12 @@ import argparse
 import json
 import signal
 import sys
-import threading
 from pathlib import Path
 
 from swarm.exchange.config import MeshConfig
 from swarm.exchange.credentials import Identity, Roster
 from swarm.exchange.mesh import Mesh
+from swarm.signals import StopFlag
 
 SILENT = "rogue"  # the roster member whose key it holds (swarm.attack provisions this one)
 
@@ -37,14 +37,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--freeze-at", type=float, default=0.0, help="sim time it stops at")
     args = parser.parse_args(argv)
     keys = Path(args.keys)
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stop = StopFlag(signal.SIGTERM)
     config = MeshConfig(swarm_id=args.swarm_id, agent_id=args.id, connect=args.connect)
     with Mesh(config, Identity.load(keys / f"{args.id}.key"), Roster.load(keys / "roster.json")) \
             as mesh:
         clock = None  # its first tick is the slowest clock heard: it joins in step
         print(json.dumps({"ready": True}), flush=True)
-        while not stop.wait(0.01):
+        while not stop.sleep(0.01):
             clocks = mesh.peer_clocks()  # also answers a newcomer's token with its clock
             if not clocks:
                 continue
