@@ -30,10 +30,11 @@ anyone's lockstep. Attacks (``ATTACKS``):
 Its report, ``{"rounds", "first", "sent": {what: n}, "auth": n, "replay": n}`` (``first``: the
 sim time of its first round; the last two the messages each receiver must drop as
 ``dropped_auth`` and ``dropped_replay``), goes to the file ``--report``: rewritten atomically
-after every round at most every ``REPORT_EVERY`` wall seconds, and when it stops on SIGTERM, so
-that a rogue that cannot stop (killed after its session hung) has still reported its rounds. Its
-log (stderr) says when it opened its session, sent its first round (on the first bundle it
-heard) and stopped, and holds every thread's stack if it crashed or was sent SIGUSR1.
+after its rounds, at most every ``REPORT_EVERY`` wall seconds, and in full when its attack is
+over (at ``--until`` or SIGTERM), so that a rogue killed later has still reported every round.
+It keeps its session open until SIGTERM. Its log (stderr) says when it opened its session, sent
+its first round (on the first bundle it heard) and ended its attack, and holds every thread's
+stack if it crashed or was sent SIGUSR1.
 """
 
 from __future__ import annotations
@@ -223,14 +224,16 @@ def run(args: argparse.Namespace) -> None:
         log("session open")
         print(json.dumps({"ready": True}), flush=True)
         attack(rogue, stop)
-        log(f"stopped at sim {rogue.sim_time:g} after {rogue.rounds} rounds")
-        # written before the session closes: closing may hang on peers that are gone
         rogue.save_report()
+        log(f"attack over at sim {rogue.sim_time:g} after {rogue.rounds} rounds")
+        while not stop.sleep(0.01):  # its session stays open until SIGTERM
+            pass
         del subs, tokens
 
 
 def attack(rogue: Rogue, stop: StopFlag) -> None:
-    """A round every ``share_period / rate`` sim s from the first bundle heard, to ``--until``."""
+    """A round every ``share_period / rate`` sim s from the first bundle heard, until sim
+    ``--until`` or SIGTERM."""
     args = rogue.args
     period = args.share_period / args.rate
     next_round = None
@@ -238,8 +241,10 @@ def attack(rogue: Rogue, stop: StopFlag) -> None:
     while not stop.sleep(0.001):
         with rogue.lock:
             t, ready = rogue.sim_time, rogue.template is not None
-        if not ready or t >= args.until:
+        if not ready:
             continue
+        if t >= args.until:
+            return
         if next_round is None:
             log(f"first round at sim {t:g}")
             next_round = t
