@@ -9,7 +9,7 @@ loop that reads it sleeps with :func:`time.sleep`, which holds no lock.
 
 >>> import os
 >>> flag = StopFlag(signal.SIGUSR2)
->>> bool(flag), flag.sleep(0.0)
+>>> flag.raised, flag.sleep(0.0)
 (False, False)
 >>> os.kill(os.getpid(), signal.SIGUSR2)
 >>> flag.sleep(0.0)
@@ -32,9 +32,6 @@ class StopFlag:
 
     def _raise(self, signum, frame) -> None:
         self.raised = True
-
-    def __bool__(self) -> bool:
-        return self.raised
 
     def sleep(self, seconds: float) -> bool:
         """Sleep ``seconds``; whether a stop was asked for."""

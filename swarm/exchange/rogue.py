@@ -222,7 +222,6 @@ def run(args: argparse.Namespace) -> None:
             tokens = [session.liveliness().declare_token(f"{rogue.prefix}/alive/{agent}")
                       for agent in (args.victim, STRANGER)]  # fmt: skip
         log("session open")
-        print(json.dumps({"ready": True}), flush=True)
         attack(rogue, stop)
         rogue.save_report()
         log(f"attack over at sim {rogue.sim_time:g} after {rogue.rounds} rounds")
