@@ -568,7 +568,9 @@ def _run_experiment(args: argparse.Namespace) -> int:
     header = f"Command: `swarm {shlex.join(sys.argv[1:])}`" if not args.report_only else ""
     text = report.write(records, out, header=header)
     print(text)
-    print(f"table: {out / 'summary.md'}; plots: {out / 'times.png'}, {out / 'learning.png'}")
+    plots = [out / name for name in ("times.png", "learning.png", "family.png")
+             if (out / name).exists()]
+    print(f"table: {out / 'summary.md'}; plots: {', '.join(map(str, plots))}")
     failed = sum(r["status"] != "ok" for r in records)
     if failed:
         print(f"{failed} trial(s) failed: see the reason column of {out / 'trials.jsonl'}",

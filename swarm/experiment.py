@@ -2,8 +2,8 @@
 
 Every trial is a `swarm launch` of its robots (their own processes, their own swarm id, their own
 seed) and its record is appended to ``trials.jsonl`` as soon as it ends, so a stopped experiment
-resumes where it stopped. ``summarize`` turns the records into the Markdown table, ``plot`` into
-the figures. Solo and exchange trials with the same index share their seed (paired runs).
+resumes where it stopped. :mod:`swarm.report` turns the records into the tables and figures.
+Solo and exchange trials with the same index share their seed (paired runs).
 
 ``blind`` and ``oracle`` do not learn, and nothing else in their runs is random: every seed gives
 the same run (tests/test_experiment.py checks it), so by default they run once per map and robot

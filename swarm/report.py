@@ -4,6 +4,9 @@ Per map and robot count: mean exploration time with its 95% confidence interval 
 each mode; exchange against solo as relative reduction, a one-sided Mann-Whitney U test (is
 exchange faster?), and the share of the solo-to-oracle gap that exchange closes, with a 95%
 percentile bootstrap interval (the trials of each mode resampled, from a fixed seed).
+
+Over a family of maps (``random:0-19``): the same figures pooled over its maps, per robot count
+and over all counts (:func:`pooled`), and a figure of every map's effect beside the pool.
 """
 
 from __future__ import annotations
@@ -53,7 +56,7 @@ def comparisons(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for r in records:
         groups[(r["map"], r["robots"])][r["mode"]].append(r)
     rows = []
-    for (name, n), by_mode in sorted(groups.items()):
+    for (name, n), by_mode in sorted(groups.items(), key=lambda g: (map_key(g[0][0]), g[0][1])):
         row: dict[str, Any] = {"map": name, "robots": n}
         for mode, trials in by_mode.items():
             ok = [t for t in trials if t["status"] == "ok"]
@@ -77,6 +80,110 @@ def comparisons(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
                                                     oracle["times"])
         rows.append(row)
     return rows
+
+
+def map_key(name: str) -> tuple[str, int]:
+    """Sort key of a map name: random:2 before random:10."""
+    head, _, tail = name.partition(":")
+    return (head, int(tail)) if tail.isdigit() else (name, -1)
+
+
+def family(name: str) -> str | None:
+    """The family a map belongs to (``random`` for random:N), None for a named map."""
+    head, _, tail = name.partition(":")
+    return head if tail.isdigit() else None
+
+
+def pooled(records: list[dict[str, Any]], rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Exchange against solo pooled over each family's maps: one row per family and robot count,
+    and one over all its robot counts, for families of two or more maps.
+
+    - ``reduction``: 1 - the geometric mean of exchange/solo over the paired trials (same map,
+      robot count and trial index, hence seed), with its 95% t interval on the log ratios;
+    - ``p``: one-sided Wilcoxon signed-rank test of those log ratios (is exchange faster?);
+    - ``gap_closed``: the cells' solo-minus-exchange means summed over their solo-minus-oracle
+      means, with a 95% percentile bootstrap interval (trials resampled within each cell);
+    - ``faster``: cells (map and robot count) whose mean exchange time is below solo's.
+    """
+    stats = require_extras()
+    times = defaultdict(dict)
+    for r in records:
+        if r["status"] == "ok" and r["mode"] in ("solo", "exchange"):
+            times[(r["map"], r["robots"], r["trial"])][r["mode"]] = r["exploration_time"]
+    out = []
+    families = sorted({f for r in rows if (f := family(r["map"]))})
+    for fam in families:
+        members = [r for r in rows if family(r["map"]) == fam and "reduction" in r]
+        if len({r["map"] for r in members}) < 2:
+            continue
+        counts = sorted({r["robots"] for r in members})
+        for n in [*counts, None] if len(counts) > 1 else counts:
+            cells = [r for r in members if n is None or r["robots"] == n]
+            keys = {(r["map"], r["robots"]) for r in cells}
+            ratios = np.log([t["exchange"] / t["solo"] for (m, k, _), t in sorted(times.items())
+                             if (m, k) in keys and len(t) == 2])
+            row: dict[str, Any] = {"family": fam, "robots": n, "maps": len({m for m, _ in keys}),
+                                   "cells": len(cells),
+                                   "faster": sum(r["reduction"] > 0 for r in cells),
+                                   "pairs": len(ratios)}
+            if len(ratios) > 1:
+                mean, half = mean_ci(list(ratios))
+                row["reduction"] = 1.0 - math.exp(mean)
+                row["reduction_ci"] = (1.0 - math.exp(mean + half), 1.0 - math.exp(mean - half))
+                row["p"] = float(stats.wilcoxon(ratios, alternative="less").pvalue)
+            with_oracle = [r for r in cells if "gap_closed" in r]
+            if with_oracle:
+                row["gap_closed"], row["gap_closed_ci"] = pooled_gap(with_oracle)
+                row["gap_cells"] = len(with_oracle)
+            out.append(row)
+    return out
+
+
+def pooled_gap(cells: list[dict[str, Any]], seed: int = 0) -> tuple[float, tuple[float, float]]:
+    """The share of the summed solo-to-oracle gap of ``cells`` that exchange closes, and its 95%
+    percentile bootstrap interval (each cell's trials of each mode resampled)."""
+    rng = np.random.default_rng(seed)
+
+    def means(times: list[float]) -> np.ndarray:
+        x = np.asarray(times, dtype=float)
+        return x[rng.integers(len(x), size=(BOOTSTRAP, len(x)))].mean(axis=1)
+
+    closed = sum(c["solo"]["mean"] - c["exchange"]["mean"] for c in cells)
+    gap = sum(c["solo"]["mean"] - c["oracle"]["mean"] for c in cells)
+    boot_closed = np.zeros(BOOTSTRAP)
+    boot_gap = np.zeros(BOOTSTRAP)
+    for c in cells:
+        s, e, o = (means(c[m]["times"]) for m in ("solo", "exchange", "oracle"))
+        boot_closed += s - e
+        boot_gap += s - o
+    share = np.divide(boot_closed, boot_gap, out=np.zeros(BOOTSTRAP), where=boot_gap > 0)
+    low, high = np.percentile(share, [2.5, 97.5])
+    return closed / gap if gap > 0 else math.nan, (float(low), float(high))
+
+
+def pooled_table(pools: list[dict[str, Any]]) -> str:
+    """The pooled rows as Markdown."""
+    head = ["family", "robots", "maps", "cells where exchange is faster", "paired trials",
+            "exchange vs solo (geometric mean, 95% CI)", "p (Wilcoxon signed-rank, paired)",
+            "gap to oracle closed, pooled (95% CI)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in pools:
+        cells = [r["family"], "all" if r["robots"] is None else str(r["robots"]), str(r["maps"]),
+                 f"{r['faster']} of {r['cells']}", str(r["pairs"])]
+        if "reduction" in r:
+            low, high = r["reduction_ci"]
+            cells += [f"{-100 * r['reduction']:+.1f}% ({-100 * high:+.1f} to {-100 * low:+.1f}%)",
+                      f"{r['p']:.2g}"]
+        else:
+            cells += ["-", "-"]
+        if "gap_closed" in r:
+            low, high = r["gap_closed_ci"]
+            cells.append(f"{100 * r['gap_closed']:.0f}% ({100 * low:.0f} to {100 * high:.0f}%)"
+                         + (f", {r['gap_cells']} cells" if r["gap_cells"] < r["cells"] else ""))
+        else:
+            cells.append("-")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def gap_interval(solo: list[float], exchange: list[float], oracle: list[float],
@@ -124,26 +231,35 @@ def table(rows: list[dict[str, Any]]) -> str:
 FIG_DPI = 120
 MIN_WIDTH_IN = 10.5         # 1260 px at FIG_DPI: readable whatever the number of panels
 PANEL_IN = (4.2, 3.4)       # width and height of one map x robot-count panel
+MAX_COLUMNS = 6             # panels side by side; more maps wrap onto further rows
 
 
 def _panels(cells: list[tuple[str, int]], title: str, ylabel: str):
-    """A figure with one panel per (map, robot count): robot counts in rows, maps in columns,
-    ``title`` over them all. Returns the figure and {cell: axes}."""
+    """A figure with one panel per (map, robot count): robot counts in rows, maps in columns
+    (wrapped onto more rows past MAX_COLUMNS), ``title`` over them all. Returns the figure and
+    {cell: axes}."""
     import matplotlib.pyplot as plt
 
-    maps = sorted({m for m, _ in cells})
+    maps = sorted({m for m, _ in cells}, key=map_key)
     counts = sorted({n for _, n in cells})
-    width = max(MIN_WIDTH_IN, PANEL_IN[0] * len(maps))
-    fig, axes = plt.subplots(len(counts), len(maps), squeeze=False, sharey=True,
-                             figsize=(width, PANEL_IN[1] * len(counts) + 1.3), layout="constrained")
+    columns = min(len(maps), MAX_COLUMNS)
+    bands = math.ceil(len(maps) / columns)            # rows of panels per robot count
+    width = max(MIN_WIDTH_IN, PANEL_IN[0] * columns)
+    fig, axes = plt.subplots(len(counts) * bands, columns, squeeze=False, sharey=True,
+                             figsize=(width, PANEL_IN[1] * len(counts) * bands + 1.3),
+                             layout="constrained")
     fig.suptitle(title, fontsize=10)
+    for ax in axes.flat:
+        ax.set_visible(False)
     grid = {}
     for i, n in enumerate(counts):
         for j, name in enumerate(maps):
-            grid[(name, n)] = axes[i][j]
-            axes[i][j].set_title(f"{name}, {n} robots", fontsize=10)
-            axes[i][j].set_visible((name, n) in cells)
-        axes[i][0].set_ylabel(ylabel)
+            ax = axes[i * bands + j // columns][j % columns]
+            grid[(name, n)] = ax
+            ax.set_title(f"{name}, {n} robots", fontsize=10)
+            ax.set_visible((name, n) in cells)
+    for row in axes:
+        row[0].set_ylabel(ylabel)
     return fig, grid
 
 
@@ -234,10 +350,58 @@ def _hold(curve: list[list[float]], grid: np.ndarray) -> np.ndarray:
     return values[index]
 
 
+def family_figure(rows: list[dict[str, Any]], pools: list[dict[str, Any]]):
+    """Per map of a family: how much faster exchange is than solo and how much of the gap to
+    oracle it closes, beside the pooled figure and its interval; one row per robot count."""
+    require_extras()
+    import matplotlib.pyplot as plt
+
+    per_count = [p for p in pools if p["robots"] is not None]
+    fig, axes = plt.subplots(len(per_count), 2, squeeze=False, layout="constrained",
+                             figsize=(max(MIN_WIDTH_IN, 0.45 * max(p["maps"] for p in pools) * 2),
+                                      PANEL_IN[1] * len(per_count) + 1.3))
+    fig.suptitle("Exchange against solo on each map of the family (bars) and pooled over its "
+                 "maps (line: pooled figure, band: its 95% interval; time: geometric mean of\n"
+                 "the paired trials' ratios, t interval; gap: summed over the maps, bootstrap "
+                 "interval); p: Wilcoxon signed-rank test of the paired ratios", fontsize=10)
+    for (ax_time, ax_gap), pool in zip(axes, per_count):
+        cells = sorted((r for r in rows if family(r["map"]) == pool["family"]
+                        and r["robots"] == pool["robots"] and "reduction" in r),
+                       key=lambda r: map_key(r["map"]))
+        names = [r["map"].partition(":")[2] or r["map"] for r in cells]
+        where = f"{pool['family']}, {pool['robots']} robots"
+        for ax, key, label in ((ax_time, "reduction", "exchange faster than solo (%)"),
+                               (ax_gap, "gap_closed", "solo-to-oracle gap closed (%)")):
+            values = [100 * r.get(key, math.nan) for r in cells]
+            ax.bar(names, values, color=MODE_COLOUR["exchange"])
+            if key in pool:
+                low, high = pool[key + "_ci"]
+                ax.axhline(100 * pool[key], color="black", linewidth=1)
+                ax.axhspan(100 * low, 100 * high, color="black", alpha=0.12, linewidth=0)
+            ax.axhline(0, color="grey", linewidth=0.5)
+            ax.set_ylabel(label)
+            ax.set_xlabel("map (random:N)" if pool["family"] == "random" else "map")
+            ax.tick_params(axis="x", labelsize=8)
+            ax.grid(axis="y", alpha=0.3)
+        p = f", p = {pool['p']:.2g}" if "p" in pool else ""
+        ax_time.set_title(f"{where}: {pool['faster']} of {pool['cells']} maps faster{p}",
+                          fontsize=10)
+        ax_gap.set_title(f"{where}: gap closed, pooled over {pool.get('gap_cells', 0)} maps",
+                         fontsize=10)
+    return fig
+
+
 def write(records: list[dict[str, Any]], out: Path, header: str = "") -> str:
-    """Write summary.md, times.png and learning.png into ``out``; returns the table."""
+    """Write summary.md, times.png and learning.png into ``out`` (with the pooled table and
+    family.png where the records hold a family of maps); returns the tables."""
     rows = comparisons(records)
     text = table(rows)
+    pools = pooled(records, rows)
+    if pools:
+        text += "\n\nPooled over the family's maps:\n\n" + pooled_table(pools)
+        _save(family_figure(rows, pools), out / "family.png")
+    else:
+        (out / "family.png").unlink(missing_ok=True)
     write_atomic(out / "summary.md", ((header + "\n\n" if header else "") + text + "\n").encode())
     plot_times(rows, out / "times.png")
     plot_learning(records, out / "learning.png")

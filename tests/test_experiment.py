@@ -262,3 +262,51 @@ def test_a_killed_protocol_resumes_without_losing_or_repeating_a_trial(tmp_path)
         return (folder / "summary.md").read_text().split("\n", 2)[2]
 
     assert table(out) == table(tmp_path / "whole")
+
+
+def test_a_family_of_maps_is_pooled_paired_by_trial(tmp_path):
+    """random:0-4 x 2 and 3 robots: the pooled reduction is the geometric mean of the paired
+    ratios, the pooled gap sums the maps' gaps, and a map where exchange is slower is counted."""
+    from PIL import Image
+
+    rng = np.random.default_rng(1)
+    records, ratios, closed, gaps = [], [], 0.0, 0.0
+    for k in (0, 1, 2, 3, 10):                       # random:10 sorts after random:3
+        for n in (2, 3):
+            solo = 200 + 20 * rng.standard_normal(6)
+            factor = 1.1 if (k, n) == (3, 2) else 0.8
+            exchange = solo * factor * (1 + 0.05 * rng.standard_normal(6))
+            records += (synthetic("solo", list(solo), f"random:{k}", n)
+                        + synthetic("exchange", list(exchange), f"random:{k}", n)
+                        + synthetic("oracle", [120.0], f"random:{k}", n))
+            ratios += list(exchange / solo)
+            closed += solo.mean() - exchange.mean()
+            gaps += solo.mean() - 120.0
+    records += synthetic("solo", [200.0, 210.0]) + synthetic("exchange", [150.0, 160.0])
+    rows = report.comparisons(records)
+    assert list(dict.fromkeys(r["map"] for r in rows)) == [
+        "bands", "random:0", "random:1", "random:2", "random:3", "random:10"]
+    pools = report.pooled(records, rows)
+    assert [(p["family"], p["robots"]) for p in pools] == [("random", 2), ("random", 3),
+                                                           ("random", None)]
+    two, three, both = pools
+    assert (two["maps"], two["faster"], two["pairs"]) == (5, 4, 30)
+    assert (three["faster"], both["cells"], both["pairs"]) == (5, 10, 60)
+    assert both["reduction"] == pytest.approx(1 - np.exp(np.mean(np.log(ratios))))
+    low, high = both["reduction_ci"]
+    assert low < both["reduction"] < high and both["p"] < 1e-6
+    assert both["gap_closed"] == pytest.approx(closed / gaps)
+    assert both["gap_closed_ci"][0] < both["gap_closed"] < both["gap_closed_ci"][1]
+    text = report.write(records, tmp_path)
+    assert "| random | all | 5 | 9 of 10 | 60 |" in text
+    assert f"{100 * both['gap_closed']:.0f}% (" in text.splitlines()[-1]
+    assert Image.open(tmp_path / "family.png").width >= 1200
+    figure = report.family_figure(rows, pools)
+    titles = [ax.get_title() for ax in figure.axes]
+    assert "random, 2 robots: 4 of 5 maps faster" in titles[0]
+    labels = [t.get_text() for t in figure.axes[0].get_xticklabels()]
+    assert labels == ["0", "1", "2", "3", "10"]
+    one_map = [r for r in records if r["map"] in ("random:0", "bands")]
+    assert report.pooled(one_map, report.comparisons(one_map)) == []
+    report.write(one_map, tmp_path)
+    assert not (tmp_path / "family.png").exists()
