@@ -96,7 +96,8 @@ def reduce_trial(trial: dict[str, Any], code: int, records: list[dict[str, Any]]
         "wall_time": round(wall, 2),
         "per_robot": [{k: r.get(k) for k in ("robot", "status", "goal_times", "distance",
                                              "samples", "stuck", "trees_sent", "trees_received",
-                                             "trees_adopted", "trees_culled", "max_lag")}
+                                             "trees_adopted", "trees_culled", "refused",
+                                             "max_lag", "time_on")}
                       for r in records],
         "accuracy": [r.get("accuracy", []) for r in records],
     }

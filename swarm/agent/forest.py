@@ -64,6 +64,10 @@ from swarm.agent.tree import Tree
 
 __all__ = ["EvolutionaryForest", "Member"]
 
+ADOPTED = "adopted"
+#: why :meth:`EvolutionaryForest.offer` turns a tree away
+REFUSALS = ("no evidence", "one class", "no better than a guess", "samples disagree",
+            "not fitter")
 _CHUNK = 64  # rows of a batch learned together (OOB scores use the trees as of its start)
 _NO_DRAWS = np.zeros(0, dtype=np.int64)
 
@@ -612,7 +616,18 @@ class EvolutionaryForest:
         origin: str,
         samples: tuple[Any, Any] | None = None,
     ) -> bool:
-        """Let a tree from elsewhere compete; True if it entered the population.
+        """Let a tree from elsewhere compete; True if it entered the population
+        (:meth:`offer` says why not)."""
+        return self.offer(tree, origin, samples) == ADOPTED
+
+    def offer(
+        self,
+        tree: Tree | dict,
+        origin: str,
+        samples: tuple[Any, Any] | None = None,
+    ) -> str:
+        """Let a tree from elsewhere compete: :data:`ADOPTED` if it entered the population, else
+        why not (one of :data:`REFUSALS`).
 
         It is judged on the recent-sample buffer only (all out-of-bag for it), never on what it
         claims. A tree that knows one class only ("every cell passable", "every cell a wall")
@@ -630,17 +645,21 @@ class EvolutionaryForest:
         """
         tree = Tree.from_dict(tree) if isinstance(tree, dict) else tree.copy()
         verdicts = self._verdicts(tree)
-        if verdicts is None or int((tree.counts[0] > 0).sum()) < 2:
-            return False  # no evidence; or a constant claim, whatever its score
+        if verdicts is None:
+            return "no evidence"
+        if int((tree.counts[0] > 0).sum()) < 2:
+            return "one class"  # a constant claim, whatever its score
         known = [self._cidx.get(c, -1) for c, n in zip(tree.classes, tree.counts[0]) if n > 0]
         if np.isin(verdicts[1], known).all() and not self._beats_guessing(*verdicts):
-            return False  # it knows all this learner's ground and cannot tell it apart
+            return "no better than a guess"  # it knows all this ground, cannot tell it apart
         if samples is not None and len(samples[1]) and not self._samples_agree(tree, *samples):
-            return False
+            return "samples disagree"
         score = self._known_score(tree, *verdicts)
         weakest = int(np.argsort(-self._fitness, kind="stable")[-1])
-        if score is None or not score > self._fitness[weakest]:
-            return False
+        if score is None:
+            return "no evidence"  # none of the buffer's samples is of a class it knows
+        if not score > self._fitness[weakest]:
+            return "not fitter"
         self._add_features(tree.features)
         self._add_classes(tree.classes)
         cols = np.array([self._fidx[f] for f in tree.features], dtype=np.int64)
@@ -653,7 +672,7 @@ class EvolutionaryForest:
             Xg[:, cols] = X[:m]
             self._res.fill(weakest, Xg, tcls[np.asarray(y[:m], dtype=np.int64)])
         self._take_recent(weakest)
-        return True
+        return ADOPTED
 
     def _take_recent(self, i: int) -> None:
         """Tree i, just adopted, takes each recent sample with chance k / n_trees, as it would

@@ -23,7 +23,7 @@ import numpy as np
 from swarm.agent import checkpoint
 from swarm.agent.adoption import AdoptionQuota
 from swarm.agent.controller import PathFollower, Recovery
-from swarm.agent.forest import EvolutionaryForest
+from swarm.agent.forest import ADOPTED, EvolutionaryForest
 from swarm.agent.gossip import Gossip, Lockstep
 from swarm.agent.planner import PLANNERS, cell_costs, route, with_clearance
 from swarm.agent.radio import VERDICTS, Radio
@@ -33,7 +33,7 @@ from swarm.config import AgentConfig
 from swarm.files import write_atomic
 from swarm.world.labels import Labeler
 from swarm.world.task import belief_accuracy, oracle_costs
-from swarm.world.terrain import KP_CLASSES
+from swarm.world.terrain import KP_CLASSES, TERRAIN_TYPES
 
 MAX_STUCK_LOG = 50          # stuck events whose (t, x, y, yaw) the record keeps
 SHARE_XY_KEPT = 10          # share periods for which it keeps where it was (a bundle is due after
@@ -78,12 +78,14 @@ class Record:
     trees_adopted: int = 0
     trees_culled: int = 0
     trees_rejected: int = 0
+    refused: dict[str, int] = field(default_factory=dict)  # trees turned away, by reason
     adoptions: list[tuple[float, float]] = field(default_factory=list)  # (sim t, unix time)
     max_lag: float = 0.0
     peers: dict[str, dict[str, Any]] = field(default_factory=dict)  # per peer: see Agent._peer
     # kept: no peer was released from the lockstep; events: each release and return (Lockstep)
     determinism: dict[str, Any] = field(default_factory=lambda: {"kept": True, "events": []})
     accuracy: list[tuple[float, float]] = field(default_factory=list)
+    time_on: dict[str, float] = field(default_factory=dict)  # sim s on each true ground type
     network: dict[str, int] = field(default_factory=dict)
     #: the radio: comm_range (m, None: unlimited), message_loss, and trees by verdict
     radio: dict[str, Any] = field(default_factory=dict)
@@ -229,6 +231,7 @@ class Agent:
         self.record.sim_time = t
         self.record.distance += math.hypot(obs.x - self._xy[0], obs.y - self._xy[1])
         self._xy = (obs.x, obs.y)
+        self._count_ground(obs)
         surprised = self._sense(obs)
         replan = force = self._recover(obs)
         if surprised and self._every["surprise"].due(t):
@@ -249,6 +252,15 @@ class Agent:
                          else self._follower.command(obs.x, obs.y, obs.yaw))
         self._report(obs)
         return False
+
+    def _count_ground(self, obs) -> None:
+        """Add the control period to the sim time spent on the ground the robot is on (its true
+        type): where a run's time went, beside an oracle's."""
+        row, col = obs.cell
+        if 0 <= row < self.map.shape[0] and 0 <= col < self.map.shape[1]:
+            name = TERRAIN_TYPES[self.map.types[row, col]].name
+            on = self.record.time_on
+            on[name] = round(on.get(name, 0.0) + self.world.control_period, 3)
 
     def _sense(self, obs) -> bool:
         """Learn what it measured and what its bumper felt; True if something surprised it."""
@@ -490,14 +502,21 @@ class Agent:
         samples = offer.get("samples")
         origin = str(offer.get("sender"))  # its signer: the network checked both
         if not self._quota.allows(origin, t):
+            self._refused("quota")
             return
-        if self.forest.adopt(tree, origin=origin,
-                             samples=None if samples is None else (samples["x"], samples["y"])):
-            self._quota.spend(origin, t)
-            self.record.trees_adopted += 1
-            peer["adopted"] += 1
-            self.record.adoptions.append((round(t, 3), round(wallclock.time(), 3)))
-            self.telemetry.event(t, f"adopted a tree from {offer.get('origin')}")
+        pair = None if samples is None else (samples["x"], samples["y"])
+        verdict = self.forest.offer(tree, origin=origin, samples=pair)
+        if verdict != ADOPTED:
+            self._refused(verdict)
+            return
+        self._quota.spend(origin, t)
+        self.record.trees_adopted += 1
+        peer["adopted"] += 1
+        self.record.adoptions.append((round(t, 3), round(wallclock.time(), 3)))
+        self.telemetry.event(t, f"adopted a tree from {offer.get('origin')}")
+
+    def _refused(self, reason: str) -> None:
+        self.record.refused[reason] = self.record.refused.get(reason, 0) + 1
 
     def _membership_changed(self, peer: str, change: str, t: float) -> None:
         """A peer ``joined`` or ``left``: in the record, the telemetry and a progress line."""

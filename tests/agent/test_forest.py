@@ -141,11 +141,11 @@ def test_adopted_inverted_tree_dies_out():
     hostile = Tree.from_dict(d)
     # with recent samples to score it, it is refused at the door
     receiver = trained(21, 300)
-    assert not receiver.adopt(hostile, origin="evil")
+    assert receiver.offer(hostile, origin="evil") == "no better than a guess"
     # without any (no buffer), nothing gets in: there is no evidence, and claims count for none
     blind = trained(22, 300, buffer_size=0)
     blind._fitness[0] = 0.0
-    assert not blind.adopt(sender.fittest(1)[0].tree, origin="good")
+    assert blind.offer(sender.fittest(1)[0].tree, origin="good") == "no evidence"
 
 
 def test_a_tree_that_declines_to_know_gains_nothing_and_a_constant_claim_gets_no_slot():
@@ -161,8 +161,8 @@ def test_a_tree_that_declines_to_know_gains_nothing_and_a_constant_claim_gets_no
             "threshold": np.zeros(1), "left": np.array([-1], np.int32),
             "right": np.array([-1], np.int32), "counts": np.array([[1e6]])}  # fmt: skip
     assert receiver.score_tree(Tree.from_dict(liar)) > 0.9  # right wherever it claims to know
-    assert not receiver.adopt(liar, origin="liar")
-    assert receiver.adopt(trained(61, 2000).fittest(1)[0].tree, origin="honest")
+    assert receiver.offer(liar, origin="liar") == "one class"
+    assert receiver.offer(trained(61, 2000).fittest(1)[0].tree, origin="honest") == "adopted"
 
 
 def test_adopt_accepts_plain_data_and_rejects_malformed():
@@ -384,6 +384,27 @@ def test_an_adopted_tree_brings_its_samples_and_recombination_spreads_them():
     for _ in range(4):
         b.learn_many(*draw([0, 1, 3], 16))
     assert own_trees_with_sent_samples() >= 1
+
+
+def test_offer_says_why_a_tree_is_turned_away():
+    """A good tree with no weaker tree to replace is "not fitter"; the same tree with its
+    samples' labels of two classes the receiver knows swapped is "samples disagree"; with its
+    own samples and room at the bottom it is adopted."""
+    draw = _four_clusters()
+    a = EvolutionaryForest(seed=1, feature_fraction=1.0)
+    b = EvolutionaryForest(seed=2, feature_fraction=1.0)
+    for _ in range(10):
+        a.learn_many(*draw([0, 1, 3], 16))
+        b.learn_many(*draw([0, 2, 3], 16))
+    sent = a.fittest(1)[0]
+    x, y = sent.samples
+    zero, three = sent.tree.classes.index(0), sent.tree.classes.index(3)
+    lying = np.where(y == zero, three, np.where(y == three, zero, y))
+    b._fitness[:] = 1.0
+    assert b.offer(sent.tree, "a", sent.samples) == "not fitter"
+    b._fitness[0] = 0.0
+    assert b.offer(sent.tree, "a", (x, lying)) == "samples disagree"
+    assert b.offer(sent.tree, "a", sent.samples) == "adopted"
 
 
 def test_an_adopted_tree_takes_the_receivers_recent_samples_as_a_member():

@@ -47,6 +47,10 @@ def test_solo_learns_to_avoid_mud_and_beats_blind():
     assert solo.samples > 50
     assert solo.goal_times[-1] < 0.8 * blind.goal_times[-1]
     assert solo.accuracy[-1][1] > blind.accuracy[-1][1]
+    for record in (blind, solo):         # every control period is on one ground type
+        assert set(record.time_on) <= {"meadow", "mud"}
+        assert sum(record.time_on.values()) == pytest.approx(record.sim_time, abs=1e-6)
+    assert solo.time_on["mud"] < 0.5 * blind.time_on["mud"]     # it learned to go round
 
 
 def test_same_seed_same_run():
