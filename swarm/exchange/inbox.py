@@ -80,16 +80,15 @@ class Inbox:
         """
         if size < 0:
             size = len(payload)  # type: ignore[arg-type]
-        with self._lock:
-            self._counts["received"] += 1
-            if size > self.max_bytes:
-                self._counts["dropped_too_large"] += 1
-                return False
+        if size > self.max_bytes:
+            self._refuse("dropped_too_large")
+            return False
         data = bytes(payload() if callable(payload) else payload)
         if self.authentic is not None and not self.authentic(sender, data):
-            self.count("dropped_auth")
+            self._refuse("dropped_auth")
             return False
         with self._lock:
+            self._counts["received"] += 1
             bucket = self._buckets.get(sender)
             now = self._clock()
             if bucket is None:
@@ -123,6 +122,13 @@ class Inbox:
         """Block until something is queued (True) or ``timeout`` seconds pass (False)."""
         return self._nonempty.wait(timeout)
 
+    def _refuse(self, reason: str) -> None:
+        """Count a message received and refused, at once: a snapshot of the counters never sees
+        a message received and not yet refused or queued."""
+        with self._lock:
+            self._counts["received"] += 1
+            self._counts[reason] += 1
+
     def count(self, reason: str, n: int = 1) -> None:
         with self._lock:
             self._counts[reason] += n
@@ -133,5 +139,7 @@ class Inbox:
             self._buckets.pop(sender, None)
 
     def counters(self) -> dict[str, int]:
+        """Counts by reason, and ``queued``: messages received and waiting here (so received is
+        always queued + drained + the drops)."""
         with self._lock:
-            return dict(self._counts)
+            return {**self._counts, "queued": len(self._queue)}

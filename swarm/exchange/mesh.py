@@ -443,11 +443,13 @@ class Mesh:
 
     def counters(self) -> dict[str, int]:
         """Inbound counters: received, decoded, dropped_<reason> (auth: no member's valid
-        signature; replay: not new), query_errors; and busy_<part>_us, the CPU microseconds
-        spent in each of ``BUSY``."""
+        signature; replay: not new), query_errors, pending (received and not yet decoded: received
+        is always decoded + pending + the drops); and busy_<part>_us, the CPU
+        microseconds spent in each of ``BUSY``."""
         self._pump()
         counts = {"received": 0, "decoded": 0}
         counts.update(self._inbox.counters())
+        counts["pending"] = counts.pop("queued") + len(self._bundles)
         counts.update({f"busy_{part}_us": round(s * 1e6) for part, s in self._busy.items()})
         return counts
 

@@ -139,7 +139,7 @@ def test_hostile_flood_neither_crashes_nor_stalls_a_receiver(spawn):
     # nothing it sent is signed by a member: all that arrived of it is refused before decoding
     # or rate (zenoh may drop some of a flood on the way); everything else is the good peer's
     refused = final.get("dropped_auth", 0) + final.get("dropped_too_large", 0)
-    members = final.get("decoded", 0) + final.get("dropped_replay", 0)
+    members = final.get("decoded", 0) + final.get("dropped_replay", 0) + final["pending"]
     assert refused + members == final["received"] and refused > 0.5 * flooded["sent"], final
     assert final.get("dropped_too_large", 0) > 0 and final.get("dropped_auth", 0) > 1000, final
     # (a replay: the good peer's bundle both put and returned by the victim's query)

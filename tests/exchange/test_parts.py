@@ -93,8 +93,9 @@ def test_inbox_drops_oldest_and_counts():
     box = Inbox(size=3, rate=1e9, burst=1e9, max_bytes=100)
     for i in range(5):
         box.offer("clock", "r1", bytes([i]))
+    assert box.counters() == {"received": 5, "dropped_queue_full": 2, "queued": 3}
     assert [data for _, _, data in box.drain()] == [b"\x02", b"\x03", b"\x04"]
-    assert box.counters() == {"received": 5, "dropped_queue_full": 2}
+    assert box.counters() == {"received": 5, "dropped_queue_full": 2, "queued": 0}
 
 
 def test_inbox_byte_cap_and_size_check_before_copy():
