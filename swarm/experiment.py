@@ -12,6 +12,7 @@ count (``reference_trials``) instead of ``trials`` times.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -62,15 +63,21 @@ def trial_key(trial: dict[str, Any]) -> str:
     return f"{trial['map']}-{trial['robots']}-{trial['mode']}-{trial['trial']}-{trial['seed']}"
 
 
+def swarm_id(trial: dict[str, Any], out: Path) -> str:
+    """The trial's swarm id: its key and a digest of its results folder, so that the same trial
+    of two experiments run at once never shares a swarm id (their ports keep them apart too)."""
+    folder = hashlib.sha256(str(out.resolve()).encode()).hexdigest()[:8]
+    return f"exp-{trial_key(trial).replace(':', '_')}-{folder}"
+
+
 def run_trial(trial: dict[str, Any], protocol: Protocol, out: Path,
               cancel: threading.Event | None = None) -> dict[str, Any]:
     """Launch one trial's robots and reduce their records to one line."""
     folder = out / "trials" / trial_key(trial)
-    swarm_id = "exp-" + trial_key(trial).replace(":", "_")
     agent_args = {"map": trial["map"], "mode": trial["mode"], "seed": trial["seed"],
                   "time_limit": protocol.time_limit, "config": protocol.config, "quiet": True}
     started = time.monotonic()
-    code, records = launch(trial["robots"], agent_args, folder, swarm_id, echo=False,
+    code, records = launch(trial["robots"], agent_args, folder, swarm_id(trial, out), echo=False,
                            timeout=TRIAL_TIMEOUT, cancel=cancel)
     return reduce_trial(trial, code, records, protocol.time_limit,
                         wall=time.monotonic() - started)

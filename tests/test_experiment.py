@@ -116,6 +116,13 @@ def test_plots_say_what_they_show_with_n_and_robot_counts_and_legends_off_the_da
         assert Image.open(tmp_path / png).width >= 1200, png
 
 
+def test_two_experiments_never_share_a_swarm_id(tmp_path):
+    trial = experiment.Protocol(maps=("random:3",)).trial_list()[0]
+    a, b = experiment.swarm_id(trial, tmp_path / "a"), experiment.swarm_id(trial, tmp_path / "b")
+    assert a != b and a == experiment.swarm_id(trial, tmp_path / "a" / ".." / "a")
+    assert a.startswith("exp-random_3-2-blind-0-0-") and not set("*$/#?:") & set(a)
+
+
 def test_a_real_protocol_runs_and_resumes(tmp_path):
     protocol = experiment.Protocol(maps=("bands",), robots=(2,), modes=("oracle",), trials=1,
                                    time_limit=150.0)
