@@ -143,17 +143,12 @@ def pooled_gap(cells: list[dict[str, Any]], seed: int = 0) -> tuple[float, tuple
     """The share of the summed solo-to-oracle gap of ``cells`` that exchange closes, and its 95%
     percentile bootstrap interval (each cell's trials of each mode resampled)."""
     rng = np.random.default_rng(seed)
-
-    def means(times: list[float]) -> np.ndarray:
-        x = np.asarray(times, dtype=float)
-        return x[rng.integers(len(x), size=(BOOTSTRAP, len(x)))].mean(axis=1)
-
     closed = sum(c["solo"]["mean"] - c["exchange"]["mean"] for c in cells)
     gap = sum(c["solo"]["mean"] - c["oracle"]["mean"] for c in cells)
     boot_closed = np.zeros(BOOTSTRAP)
     boot_gap = np.zeros(BOOTSTRAP)
     for c in cells:
-        s, e, o = (means(c[m]["times"]) for m in ("solo", "exchange", "oracle"))
+        s, e, o = (resampled_means(c[m]["times"], rng) for m in ("solo", "exchange", "oracle"))
         boot_closed += s - e
         boot_gap += s - o
     share = np.divide(boot_closed, boot_gap, out=np.zeros(BOOTSTRAP), where=boot_gap > 0)
@@ -177,13 +172,18 @@ def pooled_table(pools: list[dict[str, Any]]) -> str:
         else:
             cells += ["-", "-"]
         if "gap_closed" in r:
-            low, high = r["gap_closed_ci"]
-            cells.append(f"{100 * r['gap_closed']:.0f}% ({100 * low:.0f} to {100 * high:.0f}%)"
+            cells.append(_gap_cell(r)
                          + (f", {r['gap_cells']} cells" if r["gap_cells"] < r["cells"] else ""))
         else:
             cells.append("-")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def resampled_means(times: list[float], rng: np.random.Generator) -> np.ndarray:
+    """The means of BOOTSTRAP resamples (with replacement) of ``times``."""
+    x = np.asarray(times, dtype=float)
+    return x[rng.integers(len(x), size=(BOOTSTRAP, len(x)))].mean(axis=1)
 
 
 def gap_interval(solo: list[float], exchange: list[float], oracle: list[float],
@@ -192,16 +192,16 @@ def gap_interval(solo: list[float], exchange: list[float], oracle: list[float],
     closes: each mode's trials resampled with replacement; resamples where solo is no slower
     than oracle have no gap and count as closing none of it."""
     rng = np.random.default_rng(seed)
-
-    def means(times: list[float]) -> np.ndarray:
-        x = np.asarray(times, dtype=float)
-        return x[rng.integers(len(x), size=(BOOTSTRAP, len(x)))].mean(axis=1)
-
-    s, e, o = means(solo), means(exchange), means(oracle)
+    s, e, o = (resampled_means(times, rng) for times in (solo, exchange, oracle))
     gap = s - o
     share = np.divide(s - e, gap, out=np.zeros(BOOTSTRAP), where=gap > 0)
     low, high = np.percentile(share, [2.5, 97.5])
     return float(low), float(high)
+
+
+def _gap_cell(row: dict[str, Any]) -> str:
+    low, high = row["gap_closed_ci"]
+    return f"{100 * row['gap_closed']:.0f}% ({100 * low:.0f} to {100 * high:.0f}%)"
 
 
 def table(rows: list[dict[str, Any]]) -> str:
@@ -218,8 +218,7 @@ def table(rows: list[dict[str, Any]]) -> str:
         cells.append(f"{-100 * r['reduction']:+.1f}%" if "reduction" in r else "-")
         cells.append(f"{r['p']:.2g}" if "p" in r else "-")
         if "gap_closed" in r:
-            low, high = r["gap_closed_ci"]
-            cells.append(f"{100 * r['gap_closed']:.0f}% ({100 * low:.0f} to {100 * high:.0f}%)")
+            cells.append(_gap_cell(r))
         else:
             cells.append("-")
         cells.append(", ".join(f"{m} {r[m]['trials']} ({r[m]['failed']}, {r[m]['unfinished']})"
