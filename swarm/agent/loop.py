@@ -255,12 +255,11 @@ class Agent:
 
     def _count_ground(self, obs) -> None:
         """Add the control period to the sim time spent on the ground the robot is on (its true
-        type): where a run's time went, beside an oracle's."""
-        row, col = obs.cell
-        if 0 <= row < self.map.shape[0] and 0 <= col < self.map.shape[1]:
-            name = TERRAIN_TYPES[self.map.types[row, col]].name
-            on = self.record.time_on
-            on[name] = round(on.get(name, 0.0) + self.world.control_period, 3)
+        type): where a run's time went, beside an oracle's. The cell is on the map: the world
+        raises when a robot leaves it."""
+        name = TERRAIN_TYPES[self.map.types[obs.cell]].name
+        on = self.record.time_on
+        on[name] = round(on.get(name, 0.0) + self.world.control_period, 3)
 
     def _sense(self, obs) -> bool:
         """Learn what it measured and what its bumper felt; True if something surprised it."""
