@@ -376,15 +376,13 @@ class EvolutionaryForest:
         as the batch found them, so they are read before its samples are stored (2)."""
         pk, res, n, rng = self._pack, self._res, yi.size, self._rng
         rand = rng.random((n, self.n_trees))  # 2. each sample goes to the k smallest
-        full = res.n.min() == res.size  # then each of the n * k in-bag samples evicts one
-        draws = rng.integers(0, res.size, size=n * self.k) if full else None
         inbag, leaf, missing, n_draws = K.route(
             Xg, yi, rand, self.k, pk.nodes, pk.thr, pk.tcols, pk.counts, pk.lcls, self._fitness,
             self.fitness_rate, self._powtab, res.n, res.size)  # 3. the out-of-bag scores
         if missing:
             self._give_missing(inbag, yi)
-        if draws is None:
-            draws = rng.integers(0, res.size, size=n_draws) if n_draws else _NO_DRAWS
+        # the reservoir slots that in-bag samples evict where the reservoir is full
+        draws = rng.integers(0, res.size, size=n_draws) if n_draws else _NO_DRAWS
         before = self._n_seen
         self._n_seen += n
         recent = self._recent
