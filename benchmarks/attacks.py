@@ -3,7 +3,7 @@
 each run set beside the same seed without the rogue.
 
     .venv/bin/python benchmarks/attacks.py [--maps islands,bands] [--seed 1] [--time-limit 400]
-        [--rates 1,10] [--attacks passable,walls,...] [--out runs/attacks]
+        [--rates 1,10] [--attacks passable,walls,...] [--out runs/attacks] [--config FILE]
 
 Per run: each honest robot's last-goal time and final belief accuracy (with the rogue / without),
 the worst change over the three (target: time within 10%, accuracy within 2 points), the trees
@@ -53,6 +53,7 @@ def main() -> None:
     parser.add_argument("--rates", default="1,10")
     parser.add_argument("--attacks", default=",".join(a for a in ATTACKS if a != "all"))
     parser.add_argument("--out", default="runs/attacks")
+    parser.add_argument("--config", type=Path, help="TOML config for the honest robots")
     args = parser.parse_args()
     out, limit = Path(args.out), args.time_limit
     rates = [float(r) for r in args.rates.split(",")]
@@ -63,7 +64,8 @@ def main() -> None:
     print("|" + "---|" * 11)
     for map_name in args.maps.split(","):
         started = time.monotonic()
-        base = attack.run(out / f"{map_name}-none", map_name, args.seed, limit)
+        base = attack.run(out / f"{map_name}-none", map_name, args.seed, limit,
+                          config=args.config)
         honest = attack.summary(base, limit)
         until = min(h["last_goal"] for h in honest) - 10.0
         print(f"| **{map_name}, seed {args.seed}, no rogue** | | "
@@ -75,7 +77,8 @@ def main() -> None:
             for rate in rates:
                 result = attack.run(out / f"{map_name}-{name}-{rate:g}", map_name, args.seed,
                                     limit, name, rate,
-                                    until=float("inf") if name in LIES else until)  # fmt: skip
+                                    until=float("inf") if name in LIES else until,
+                                    config=args.config)  # fmt: skip
                 print(row(name, rate, honest, attack.summary(result, limit), result["rogue"]),
                       flush=True)  # fmt: skip
         print(f"({map_name}: {time.monotonic() - started:.0f} s wall)", file=sys.stderr)

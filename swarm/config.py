@@ -138,6 +138,7 @@ class AgentConfig(_Section):
         "telemetry_period", "goal_radius", "cruise_speed", "share_trees", "switch_gain",
         "replan_change", "off_path", "surprise_period", "clock_period", "peer_grace",
         "startup_wait", "progress_period", "forest_log_period", "risk_penalty", "blocked_above",
+        "trust_threshold", "trust_radius",
     )
 
     map: str = "bands"
@@ -150,6 +151,11 @@ class AgentConfig(_Section):
     replan_period: float = 2.0         # sim seconds between belief refreshes and replans
     share_period: float = 2.0          # sim seconds between tree bundles sent (exchange mode)
     share_trees: int = 1               # how many of its own fittest trees go in a bundle
+    # whose trees it takes (swarm.agent.reputation; trust_proof 0: every origin's, each tree
+    # judged where it may never have been by the forest's two sample tests)
+    trust_proof: int = 20              # samples of an origin's checked before it is trusted
+    trust_threshold: float = 0.6       # share of them that must agree with what it measured
+    trust_radius: float = 0.15         # how near a look one measured a sample must lie to count
     lag_bound: float = 1.0             # never run more sim seconds ahead of the slowest live peer
     checkpoint_period: float = 5.0     # sim seconds between a robot's checkpoints (--resume)
     telemetry_period: float = 0.5      # sim seconds between rerun logs
@@ -186,6 +192,9 @@ class AgentConfig(_Section):
 
     def check(self) -> None:
         super().check()
+        if self.trust_proof < 0 or self.trust_threshold > 1:
+            raise ConfigError("agent.trust_proof: must be >= 0; agent.trust_threshold: must be "
+                              f"in (0, 1] (got {self.trust_proof!r}, {self.trust_threshold!r})")
         if not (self.blocked_above <= 1 and math.isfinite(self.wall_clearance)
                 and self.wall_clearance >= 0):
             raise ConfigError("agent.blocked_above: must be in (0, 1]; agent.wall_clearance: "

@@ -608,6 +608,26 @@ class EvolutionaryForest:
             return bool((found == said).mean() > 0.5)
         return self._beats_guessing(found == said, said)
 
+    def claims(self, tree: Tree, X: Any, y: Any, radius: float) -> tuple[int, int]:
+        """How many of a tree's samples S_i (looks in its feature order, labels as indices into
+        its classes) lie within ``radius`` of a recent sample of this learner's, over the
+        features both know (checked), and how many of those carry the nearest one's label
+        (agreed)."""
+        n = self._recent.n
+        cols = [self._fidx.get(f, -1) for f in tree.features]
+        both = [j for j, c in enumerate(cols) if c >= 0]
+        if n == 0 or not both or not len(y):
+            return 0, 0
+        labels = np.array([self._cidx.get(c, -1) for c in tree.classes], dtype=np.int64)
+        said = labels[np.asarray(y, dtype=np.int64)]
+        mine = np.nan_to_num(self._recent.X[:n][:, [cols[j] for j in both]])
+        theirs = np.nan_to_num(np.asarray(X, dtype=np.float64)[:, both])
+        d2 = _squared_distances(theirs, mine)
+        nearest = np.argmin(d2, axis=1)
+        near = d2[np.arange(nearest.size), nearest] <= radius**2
+        agreed = self._recent.y[:n][nearest[near]] == said[near]
+        return int(agreed.sum()), int(near.sum())
+
     def adopt(
         self,
         tree: Tree | dict,
@@ -623,6 +643,7 @@ class EvolutionaryForest:
         tree: Tree | dict,
         origin: str,
         samples: tuple[Any, Any] | None = None,
+        vouched: bool = False,
     ) -> str:
         """Let a tree from elsewhere compete: :data:`ADOPTED` if it entered the population, else
         why not (one of :data:`REFUSALS`).
@@ -632,7 +653,9 @@ class EvolutionaryForest:
         is a constant claim: scored only where it claims to know, it would score perfectly, so
         it never gets in; one that knows every class of the buffer must tell them apart better
         than a constant guess (:meth:`_beats_guessing`). Its ``samples``, if it brings any,
-        must agree with this learner's (:meth:`_samples_agree`). It enters at the fitness it
+        must agree with this learner's (:meth:`_samples_agree`). A ``vouched`` tree (one whose
+        origin's claims have held, see :mod:`swarm.agent.reputation`) is spared these two
+        tests, which judge it where it may never have been. It enters at the fitness it
         would have had where its vote counts (:meth:`score_tree`) if that is above the weakest
         tree's, replacing it: a peer's tree that knows ground this learner has not met votes
         there at the weight it earned on the ground they share. With an empty buffer nothing is
@@ -648,9 +671,11 @@ class EvolutionaryForest:
         if int((tree.counts[0] > 0).sum()) < 2:
             return "one class"  # a constant claim, whatever its score
         known = [self._cidx.get(c, -1) for c, n in zip(tree.classes, tree.counts[0]) if n > 0]
-        if np.isin(verdicts[1], known).all() and not self._beats_guessing(*verdicts):
+        if (not vouched and np.isin(verdicts[1], known).all()
+                and not self._beats_guessing(*verdicts)):
             return "no better than a guess"  # it knows all this ground, cannot tell it apart
-        if samples is not None and len(samples[1]) and not self._samples_agree(tree, *samples):
+        if (not vouched and samples is not None and len(samples[1])
+                and not self._samples_agree(tree, *samples)):
             return "samples disagree"
         score = self._known_score(tree, *verdicts)
         weakest = int(np.argsort(-self._fitness, kind="stable")[-1])
@@ -749,6 +774,12 @@ class EvolutionaryForest:
 
     def __repr__(self) -> str:
         return f"EvolutionaryForest(seed={self.seed}, n_trees={self.n_trees}, seen={self._n_seen})"
+
+
+def _squared_distances(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """(len(A), len(B)) squared Euclidean distances between the rows of A and of B."""
+    return np.maximum((A**2).sum(axis=1)[:, None] + (B**2).sum(axis=1)[None, :] - 2.0 * A @ B.T,
+                      0.0)
 
 
 def _key_columns(keys: tuple, fidx: dict[str, int], G: int):

@@ -27,6 +27,7 @@ from swarm.agent.forest import ADOPTED, EvolutionaryForest
 from swarm.agent.gossip import Gossip, Lockstep
 from swarm.agent.planner import PLANNERS, cell_costs, route, with_clearance
 from swarm.agent.radio import VERDICTS, Radio
+from swarm.agent.reputation import Reputation
 from swarm.agent.telemetry import NullRecorder, Telemetry
 from swarm.agent.tree import Tree, TreeFormatError
 from swarm.config import AgentConfig
@@ -146,6 +147,7 @@ class Agent:
         cfg = self.cfg
         self._seen_trees: set[str] = set()
         self._quota = AdoptionQuota(per_share=cfg.share_trees)
+        self._trust = Reputation(cfg.trust_threshold, cfg.trust_proof)
         self._pending: list[dict[str, Any]] = []
         self.radio = Radio(cfg.comm_range, cfg.message_loss, cfg.seed, self.id)
         self._share_xy: dict[int, tuple[float, float]] = {}  # where it was at each share (ms)
@@ -504,7 +506,16 @@ class Agent:
             self._refused("quota")
             return
         pair = None if samples is None else (samples["x"], samples["y"])
-        verdict = self.forest.offer(tree, origin=origin, samples=pair)
+        vouched = False
+        if self.cfg.trust_proof > 0:
+            agreed, checked = ((0, 0) if pair is None else
+                               self.forest.claims(tree, *pair, radius=self.cfg.trust_radius))
+            refusal = self._trust.judge(origin, agreed, checked)
+            if refusal is not None:
+                self._refused(refusal)
+                return
+            vouched = True
+        verdict = self.forest.offer(tree, origin=origin, samples=pair, vouched=vouched)
         if verdict != ADOPTED:
             self._refused(verdict)
             return
@@ -552,6 +563,7 @@ class Agent:
             "recovery": self._recovery.state(),
             "labeler": self._labeler.state(),
             "sharing": {"seen_trees": sorted(self._seen_trees), "quota": self._quota.state(),
+                        "trust": self._trust.state(),
                         "pending": self._pending,
                         "share_xy": [[ms, *xy] for ms, xy in sorted(self._share_xy.items())]},
             "lockstep": None if lockstep is None else lockstep.state(),
@@ -584,6 +596,7 @@ class Agent:
         sharing = state["sharing"]
         self._seen_trees = set(sharing["seen_trees"])
         self._quota.load_state(sharing["quota"])
+        self._trust.load_state(sharing.get("trust", {}))
         self._pending = list(sharing["pending"])
         self._share_xy = {int(ms): (float(x), float(y)) for ms, x, y in sharing["share_xy"]}
         if self.lockstep is not None and state["lockstep"] is not None:

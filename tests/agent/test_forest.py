@@ -462,3 +462,43 @@ def test_a_class_few_voters_know_counts_in_proportion_under_a_quorum():
         share[quorum] = proba[:, learner.classes_.index(2)].mean()
     assert share[0.5] < 0.6 * share[0.0]
     assert share[0.5] > 0.0                   # still heard, in proportion
+
+
+def test_claims_count_the_samples_that_meet_the_receivers_and_agree():
+    """A tree's samples are checked only where the receiver measured ground that looks the
+    same (within the radius), and agree where they carry its label: an honest sender's agree,
+    the same samples with two labels swapped do not, and samples of ground the receiver never
+    met are not checked at all."""
+    draw = _four_clusters()
+    a = EvolutionaryForest(seed=1, feature_fraction=1.0)
+    b = EvolutionaryForest(seed=2, feature_fraction=1.0)
+    for _ in range(10):
+        a.learn_many(*draw([0, 1, 3], 16))
+        b.learn_many(*draw([0, 3], 16))
+    sent = a.fittest(1)[0]
+    x, y = sent.samples
+    agreed, checked = b.claims(sent.tree, x, y, radius=0.25)
+    label = np.array(sent.tree.classes)[y]
+    assert checked == np.isin(label, [0, 3]).sum() > 0  # cluster 1: ground b never met
+    assert agreed == checked
+    zero, three = sent.tree.classes.index(0), sent.tree.classes.index(3)
+    lying = np.where(y == zero, three, np.where(y == three, zero, y))
+    assert b.claims(sent.tree, x, lying, radius=0.25) == (0, checked)
+    assert b.claims(sent.tree, x, y, radius=1e-6) == (0, 0)
+
+
+def test_a_vouched_tree_is_spared_the_tests_of_ground_it_never_met():
+    """A tree right on its own ground that calls the receiver's other ground by a class it
+    knows is no better than a guess there; vouched for (its origin's claims held), its score
+    alone decides."""
+    draw = _four_clusters()
+    a = EvolutionaryForest(seed=1, feature_fraction=1.0)
+    for _ in range(10):
+        a.learn_many(*draw([0, 1], 16))
+    sent = a.fittest(1)[0]
+    b = EvolutionaryForest(seed=2, feature_fraction=1.0)
+    X, y = draw([0, 2], 16)
+    b.learn_many(X, np.where(y == 2, 1, y))  # b's class 1 looks like a's nothing
+    b._fitness[:] = 0.0
+    assert b.offer(sent.tree, "a") == "no better than a guess"
+    assert b.offer(sent.tree, "a", vouched=True) == "adopted"
