@@ -8,7 +8,8 @@ RUN is a `swarm experiment --out` folder (its trials.jsonl). Two tables, by map 
   robots, counted until the robot stopped: a row sums to the mean sim time its robots ran), and
   under solo and exchange their excess over oracle's: where the gap to oracle is;
 - the exchange robots' peers' trees received, adopted and refused by reason (the agent's
-  per-peer quota and ``EvolutionaryForest.offer``'s reasons), as a mean per robot.
+  per-peer quota, an origin not trusted (``swarm.agent.reputation``) and
+  ``EvolutionaryForest.offer``'s reasons), as a mean per robot.
 
 Records from before robots recorded ``time_on`` and ``refused`` are left out.
 """
@@ -25,7 +26,7 @@ from swarm.experiment import load
 from swarm.report import map_key
 from swarm.world.terrain import TERRAIN_TYPES
 
-REASONS = ("quota", *REFUSALS)
+REASONS = ("quota", "untrusted", *REFUSALS)
 
 
 def time_by_ground(records: list[dict]) -> str:
