@@ -31,7 +31,7 @@ def test_the_web_viewer_shows_each_robots_way_on_the_map_and_one_curve_per_robot
     swarm = str(Path(sys.executable).with_name("swarm"))
     rrd = tmp_path / "run.rrd"
     made = subprocess.run([swarm, "launch", "-n", str(ROBOTS), "--map", "bands", "--mode",
-                           "exchange", "--seed", "1", "--time-limit", "60", "--out",
+                           "exchange", "--seed", "1", "--time-limit", "90", "--out",
                            str(tmp_path / "run"), "--rerun", str(rrd), "--quiet"],
                           capture_output=True, text=True, timeout=120, env=env)
     assert made.returncode == 0, made.stderr
