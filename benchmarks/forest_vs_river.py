@@ -18,11 +18,21 @@ agent learns from only a few hundred samples, a few per control tick); then the 
 memory at every 50k samples of a long SEA stream. Figures depend on the machine and its load:
 compare the columns of one run, not runs.
 
-The forest runs with its defaults but one (:data:`STREAM_PARAMS`): every tree votes, as a user
-would choose for a general stream. The default (the fittest half votes) is the robot agent's,
-which learns from a few hundred samples and meets adopted trees; there the weakest half are
-newborn or foreign trees. On the four streams here, all 20 voting was more accurate than the
-half on each stream, in both learn_one and learn_many (measured with n_voters 5, 10 and 20).
+The forest runs with its defaults but two (:data:`STREAM_PARAMS`), as a user would choose them
+for a general stream of thousands of samples: every tree votes, and a split may leave one
+sample on a side. The defaults (the fittest half votes, two samples a side) suit the robot
+agent, which learns from a few hundred samples and meets adopted trees; there the weakest half
+are newborn or foreign trees. On the four streams here, all 20 voting was more accurate
+than the half on each stream, in both learn_one and learn_many (measured with n_voters 5, 10
+and 20). With one sample a side, the mean over forest seeds 0-2 was higher on the terrain stream
+(0.9387 / 0.9386 against 0.9365 / 0.9358), Bananas' learn_many and SEA drift's learn_one, and
+lower by at most 0.23 points on the other four figures; on five streams not tuned on (Agrawal,
+Hyperplane, RandomRBF drift, LED, the islands terrain; 10,000 samples each) it was higher on 7
+of the 10 figures and lower by at most 0.49 points on the other 3.
+
+learn_many(32) is tested on each batch before it learns any of it, so that on a short stream
+(Phishing has 1,250 samples) it starts 32 samples late. ARF(10) is run a second time tested the
+same way (``ARF(10), 32 delayed``), so that its accuracy under the same delay is beside it.
 """
 
 from __future__ import annotations
@@ -77,7 +87,7 @@ def terrain(n: int, seed: int = 3):
     ]
 
 
-STREAM_PARAMS = {"n_voters": 20}  # every tree of the (default) 20 votes: see the docstring
+STREAM_PARAMS = {"n_voters": 20, "min_samples_leaf": 1}  # see the docstring
 
 
 def ef():
@@ -85,6 +95,7 @@ def ef():
     return EvolutionaryForest(seed=0, **STREAM_PARAMS)
 
 
+DELAYED = "ARF(10), 32 delayed"  # tested as learn_many(32) is: a batch before learning it
 CHUNK = 1024  # samples each learner takes in turn (all learners see the machine's same load)
 
 
@@ -119,6 +130,22 @@ def run_batch(model, data, X, y, hits=None, batch=32):
         if hits is not None:
             hits.extend(hit.tolist())
         model.learn_many(X[s : s + batch], y[s : s + batch])
+    return ok, time.process_time() - t0
+
+
+def run_delayed(model, data, X, y, hits=None, batch=32):
+    """Test then train a one-at-a-time learner as :func:`run_batch` tests a batch learner:
+    each batch of ``batch`` samples is predicted before any of it is learned."""
+    ok = 0
+    t0 = time.process_time()
+    for s in range(0, len(data), batch):
+        part = data[s : s + batch]
+        hit = [model.predict_one(x) == label for x, label in part]
+        ok += sum(hit)
+        if hits is not None:
+            hits.extend(hit)
+        for x, label in part:
+            model.learn_one(x, label)
     return ok, time.process_time() - t0
 
 
@@ -182,6 +209,7 @@ def compare(args) -> None:
         "EF learn_one": (ef, run_one),
         "EF learn_many(32)": (ef, run_batch),
         "ARF(10)": (lambda: forest.ARFClassifier(n_models=10, seed=0), run_one),
+        DELAYED: (lambda: forest.ARFClassifier(n_models=10, seed=0), run_delayed),
         "HoeffdingTree": (lambda: tree.HoeffdingTreeClassifier(), run_one),
     }
     rows = []
@@ -218,22 +246,26 @@ def compare(args) -> None:
 
 def targets(rows) -> None:
     """Per stream: EF learn_one at least as fast as ARF(10), learn_many(32) at least 3x, each at
-    or above ARF(10)'s accuracy."""
+    or above ARF(10)'s accuracy: learn_one's against ARF(10) tested sample by sample,
+    learn_many(32)'s against it both sample by sample and with the same 32-sample delay."""
     got = {(sname, lname): (acc, sps) for sname, lname, acc, sps, _ in rows}
     print()
     print(f"Targets against ARF(10) of River {river.__version__}, same run")
-    print("| stream | learn_one speed >= 1x | learn_many(32) speed >= 3x | accuracy >= ARF(10) |")
-    print("|---|---|---|---|")
+    print("| stream | learn_one speed >= 1x | learn_many(32) speed >= 3x | learn_one accuracy "
+          ">= ARF(10) | learn_many(32) accuracy >= ARF(10): sample by sample, 32 delayed |")
+    print("|---|---|---|---|---|")
+    yes = {True: "yes", False: "NO"}
     for sname in dict.fromkeys(s for s, _ in got):
         acc_arf, sps_arf = got[(sname, "ARF(10)")]
+        acc_late = got[(sname, DELAYED)][0]
         (acc_one, sps_one), (acc_many, sps_many) = (got[(sname, f"EF {m}")]
                                                     for m in ("learn_one", "learn_many(32)"))
         one = sps_one / sps_arf
         many = sps_many / sps_arf
-        acc_ok = acc_one >= acc_arf and acc_many >= acc_arf
-        print(f"| {sname} | {one:.2f}x {'yes' if one >= 1 else 'NO'} | "
-              f"{many:.2f}x {'yes' if many >= 3 else 'NO'} | {acc_one:.4f} / {acc_many:.4f} vs "
-              f"{acc_arf:.4f} {'yes' if acc_ok else 'NO'} |")
+        print(f"| {sname} | {one:.2f}x {yes[one >= 1]} | {many:.2f}x {yes[many >= 3]} | "
+              f"{acc_one:.4f} vs {acc_arf:.4f} {yes[acc_one >= acc_arf]} | {acc_many:.4f} vs "
+              f"{acc_arf:.4f} {yes[acc_many >= acc_arf]}, vs {acc_late:.4f} "
+              f"{yes[acc_many >= acc_late]} |")
 
 
 def long_memory(n: int) -> None:
