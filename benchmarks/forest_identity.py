@@ -2,7 +2,11 @@
 forest computes left what it learns bit for bit the same.
 
     .venv/bin/python benchmarks/forest_identity.py > after.txt
-    git stash / checkout the other commit, the same command > before.txt; diff before.txt after.txt
+    .venv/bin/python OTHER_CHECKOUT/benchmarks/forest_identity.py > before.txt
+    diff before.txt after.txt
+
+It fingerprints the ``swarm`` of the tree it sits in (not the installed one), so that the same
+command in two checkouts compares them.
 
 Each line is a scenario, a checkpoint and a hash of the forest's whole state (``state_dict``: trees
 slot for slot, reservoirs, fitness, generator state) with its probabilities over 6,400 rows:
@@ -16,12 +20,16 @@ from __future__ import annotations
 
 import hashlib
 import pickle
+import sys
+from pathlib import Path
 
 import numpy as np
 
-from swarm.agent.forest import EvolutionaryForest
-from swarm.agent.tree import Tree
-from swarm.config import ROBOT_FOREST
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from swarm.agent.forest import EvolutionaryForest  # noqa: E402
+from swarm.agent.tree import Tree  # noqa: E402
+from swarm.config import ROBOT_FOREST  # noqa: E402
 
 
 def canon(o):
