@@ -20,13 +20,13 @@ import argparse
 from collections import defaultdict
 from pathlib import Path
 
-from swarm.agent.forest import REFUSALS
+from swarm.agent import forest, reputation
 from swarm.config import MODES
 from swarm.experiment import load
 from swarm.report import map_key
 from swarm.world.terrain import TERRAIN_TYPES
 
-REASONS = ("quota", "untrusted", *REFUSALS)
+REASONS = tuple(dict.fromkeys(("quota", *reputation.REFUSALS, *forest.REFUSALS)))
 
 
 def time_by_ground(records: list[dict]) -> str:

@@ -24,9 +24,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from swarm import attack  # noqa: E402
-from swarm.exchange.rogue import ATTACKS  # noqa: E402
-
-LIES = ("passable", "walls", "inverted", "inverted-any")
+from swarm.exchange.rogue import ATTACKS, LIES  # noqa: E402
 
 
 def row(name: str, rate: float, honest: list[dict], attacked: list[dict], rogue: dict | None

@@ -1,9 +1,9 @@
 """Three honest robots beside a rogue peer (real processes on 127.0.0.1, `swarm launch` and
-``python -m swarm.exchange.rogue``) on two reference maps: every attack but the inverted trees,
-at once, at 10x the honest share rate, changes none of what the honest robots do, and each of
-them drops every forged and replayed message; the inverted trees, early and rich, at 10x on
-bands, get nothing in either. benchmarks/attacks.py prints the full table (each attack alone, at
-1x and 10x, to the end of longer runs)."""
+``python -m swarm.exchange.rogue``) on two reference maps: every attack but the inverted and
+the trust-earning lies, at once, at 10x the honest share rate, changes none of what the honest
+robots do, and each of them drops every forged and replayed message; those lies, at 10x on
+bands, get nothing in either. benchmarks/attacks.py prints the full table (each attack alone,
+at 1x and 10x, to the end of longer runs)."""
 
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ TIME_LIMIT = 80.0
 PACE = 4.0  # sim s per wall s of the attacked run: results depend on seeds only (the honest
 #            run beside it goes as fast as it can), and the rogue starts in time
 UNTIL = TIME_LIMIT - 10.0  # the forging stops here: all of it is in every robot's last counters
-#: every attack but the inverted trees (the last test: they are refused by whom they come from,
-#: swarm.agent.reputation, not by what they are)
+#: every attack but the inverted and trust-earning lies (the last test: they are refused by
+#: whom they come from or by what their samples say of them, swarm.agent.reputation)
 DEFENDED = "passable,walls,impersonate,forge,replay,unsigned"
 
 
@@ -59,21 +59,27 @@ def test_a_rogue_peer_costs_the_honest_robots_nothing(tmp_path, map_name):
         assert attacked["max_lag"] <= 1.0 + 0.05 and attacked["determinism"]["kept"]
 
 
-@pytest.mark.timeout(300)
-def test_an_inverting_rogue_is_never_trusted_and_gets_nothing_in(tmp_path):
-    """The inverted trees too, early and rich, at 10x the honest share rate on bands: the rogue's
-    samples contradict what the honest robots measured, so it is never trusted
-    (swarm.agent.reputation) and none of its trees gets in; the honest robots do what they do
-    without it."""
+@pytest.mark.timeout(400)
+def test_a_lying_rogue_gets_nothing_in(tmp_path):
+    """The lies, at 10x the honest share rate on bands. Inverted trees, early and rich: their
+    samples contradict what the honest robots measured, so the rogue is never trusted
+    (swarm.agent.reputation). Trees whose samples are true but whose counts lie, and inverted
+    trees with no samples beside true samples that earn the rogue trust: the rogue is trusted,
+    and the trees are refused as what they are. None of its trees gets in; the honest robots do
+    what they do without it."""
     base = attack.run(tmp_path / "honest", "bands", 1, TIME_LIMIT)
-    hit = attack.run(tmp_path / "attacked", "bands", 1, TIME_LIMIT, "inverted,inverted-any",
-                     rate=10.0, pace=PACE)  # fmt: skip
-    assert base["code"] == 0 and hit["code"] == 0
-    assert hit["rogue"]["sent"].get("inverted-any", 0) > 0, hit["rogue"]
-    for honest, attacked in zip(base["records"], hit["records"], strict=True):
-        assert attacked["goal_times"] == honest["goal_times"]
-        assert attacked["accuracy"][-1] == honest["accuracy"][-1]
-        assert attacked["trees_adopted"] == honest["trees_adopted"] > 0
-        assert attacked["peers"]["rogue"]["received"] > 0
-        assert attacked["peers"]["rogue"]["adopted"] == 0
-        assert attacked["refused"].get("untrusted", 0) > honest["refused"].get("untrusted", 0)
+    assert base["code"] == 0
+    for lies, refusals in (("inverted,inverted-any", ("untrusted",)),
+                           ("counts-lie,sampleless", ("misreads its samples", "no samples"))):
+        hit = attack.run(tmp_path / lies, "bands", 1, TIME_LIMIT, lies, rate=10.0, pace=PACE)
+        assert hit["code"] == 0
+        for lie in lies.split(","):
+            assert hit["rogue"]["sent"].get(lie, 0) > 0, hit["rogue"]
+        for honest, attacked in zip(base["records"], hit["records"], strict=True):
+            assert attacked["goal_times"] == honest["goal_times"], lies
+            assert attacked["accuracy"][-1] == honest["accuracy"][-1], lies
+            assert attacked["trees_adopted"] == honest["trees_adopted"] > 0, lies
+            assert attacked["peers"]["rogue"]["received"] > 0, lies
+            assert attacked["peers"]["rogue"]["adopted"] == 0, lies
+            for why in refusals:
+                assert attacked["refused"].get(why, 0) > honest["refused"].get(why, 0), (lies, why)

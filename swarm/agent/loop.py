@@ -510,7 +510,8 @@ class Agent:
         if self.cfg.trust_proof > 0:
             agreed, checked = ((0, 0) if pair is None else
                                self.forest.claims(tree, *pair, radius=self.cfg.trust_radius))
-            refusal = self._trust.judge(origin, agreed, checked)
+            refusal = self._trust.judge(origin, agreed, checked) or self._trust.examine(
+                *((0, 0) if pair is None else (tree.reads(*pair), len(pair[1]))))
             if refusal is not None:
                 self._refused(refusal)
                 return

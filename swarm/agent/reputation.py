@@ -12,9 +12,18 @@ victims know to be heard at all, and a lie about that ground costs it its say.
 (True, False, False)
 >>> trust.judge("r1", agreed=5, checked=10), trust.judge("r1", agreed=3, checked=3)
 ('samples disagree', None)
+
+Its samples vouch for a tree only if the tree's own counts read them as labelled: a tree with
+none, or whose counts contradict them (its samples true, its leaves lying), is not taken.
+
+>>> trust.examine(read=0, of=0), trust.examine(read=1, of=10), trust.examine(read=9, of=10)
+('no samples', 'misreads its samples', None)
 """
 
 from __future__ import annotations
+
+#: why a tree is refused by whom it comes from or what its samples say of it
+REFUSALS = ("untrusted", "samples disagree", "no samples", "misreads its samples")
 
 
 class Reputation:
@@ -45,6 +54,17 @@ class Reputation:
             return "untrusted"
         if checked >= self.proof and not self._held(agreed, checked):
             return "samples disagree"
+        return None
+
+    def examine(self, read: int, of: int) -> str | None:
+        """Why not to take a tree whose counts read ``read`` of its ``of`` samples as labelled
+        (:meth:`Tree.reads`): "no samples" (nothing vouches for it), "misreads its samples"
+        (the share read, counting one more read and one more not, below ``threshold``); or
+        None."""
+        if of == 0:
+            return "no samples"
+        if (read + 1) / (of + 2) < self.threshold:
+            return "misreads its samples"
         return None
 
     def _held(self, agreed: int, checked: int) -> bool:

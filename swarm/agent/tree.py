@@ -309,6 +309,14 @@ class Tree:
             return np.asarray(labels.tolist())
         return labels
 
+    def reads(self, X: Any, yi: Any) -> int:
+        """How many rows of ``X`` reach a leaf whose most frequent class is theirs (``yi``:
+        indices into :attr:`classes`): how far the tree's counts agree with these samples."""
+        X = check_matrix(X, len(self.features))
+        c = self._counts[self.apply(X)]
+        known = c.sum(axis=1) > 0
+        return int((known & (c.argmax(axis=1) == np.asarray(yi, dtype=np.int64))).sum())
+
     # --------------------------------------------------------------- counting
     def update(self, X: np.ndarray, yi: np.ndarray) -> None:
         """Count samples (class indices ``yi``) in every node on their path."""

@@ -17,6 +17,11 @@ anyone's lockstep. Attacks (``ATTACKS``):
   samples turned into another's (the issue's "inverted labels");
 - ``inverted-any``: the same, cut from the latest honest tree whatever it knows (early in a run a
   two-class tree of a few nodes: inverted, it may be right on another robot's ground);
+- ``counts-lie``: the latest honest tree with its counts turned round but its samples true, so
+  that the samples vouch for a lying tree;
+- ``sampleless``: a tree that knows one class but brings the latest honest tree's true samples
+  (it earns trust and is refused as a constant claim), then that honest tree inverted with no
+  samples at all;
 - ``impersonate``: such lie trees as the victim's (on its key, and in the rogue's own bundle with
   ``origin`` the victim), signed with the rogue's key;
 - ``forge``: the victim's ``bye`` and a clock of it far ahead, signed with the rogue's key, and
@@ -61,8 +66,9 @@ from swarm.signals import StopFlag
 
 ROGUE = "rogue"
 STRANGER = "mallory"
-ATTACKS = ("passable", "walls", "inverted", "inverted-any", "impersonate", "forge", "replay",
-           "unsigned", "all")
+ATTACKS = ("passable", "walls", "inverted", "inverted-any", "counts-lie", "sampleless",
+           "impersonate", "forge", "replay", "unsigned", "all")
+LIES = ("passable", "walls", "inverted", "inverted-any", "counts-lie", "sampleless")
 RICH = 3  # classes an honest tree must know to be inverted by "inverted"
 #: sim seconds of the victim's messages kept for replays (what is resent is this old)
 REPLAY_AGE = 4.0
@@ -139,18 +145,17 @@ class Rogue:
         self.rounds += 1
         self.first = t if self.first is None else self.first
         victim, rogue = self.args.victim, ROGUE
-        kinds = ([a for a in ATTACKS if a not in ("all", "inverted-any")] if attack == "all"
-                 else attack.split(","))  # fmt: skip
+        kinds = ([a for a in ATTACKS if a not in ("all", "inverted-any", "counts-lie",
+                                                   "sampleless")]
+                 if attack == "all" else attack.split(","))  # fmt: skip
         lie = constant(template, 1.0, self.rng)
         for kind in kinds:
-            if kind in ("passable", "walls", "inverted", "inverted-any"):
+            if kind in LIES:
                 if kind == "inverted" and rich is None:
                     continue
-                offer = (inverted(rich if kind == "inverted" else template, self.rng)
-                         if kind.startswith("inverted")
-                         else constant(template, 1.0 if kind == "passable" else 0.0, self.rng))
-                self.put("trees", rogue, codec.encode_trees(rogue, self.seq(), t, [offer],
-                         self.sign(self.key)), kind)  # fmt: skip
+                for offer in lies(kind, template, rich, self.rng):
+                    self.put("trees", rogue, codec.encode_trees(rogue, self.seq(), t, [offer],
+                             self.sign(self.key)), kind)  # fmt: skip
             elif kind == "impersonate":
                 theirs = [{**lie, "origin": victim}]
                 self.put("trees", victim, codec.encode_trees(victim, self.seq(), t, theirs,
@@ -185,25 +190,49 @@ class Rogue:
         write_atomic(self.args.report, json.dumps(self.report()).encode())
 
 
-def constant(template: dict[str, Any], label: float, rng: np.random.Generator) -> dict[str, Any]:
+def lies(kind: str, template: dict[str, Any], rich: dict[str, Any] | None,
+         rng: np.random.Generator) -> list[dict[str, Any]]:
+    """The tree offers of one round of the lie ``kind`` (one of ``LIES``)."""
+    if kind in ("passable", "walls"):
+        return [constant(template, 1.0 if kind == "passable" else 0.0, rng)]
+    if kind in ("inverted", "inverted-any"):
+        return [inverted(rich if kind == "inverted" else template, rng)]
+    if kind == "counts-lie":
+        return [inverted(template, rng, samples_too=False)]
+    return [constant(template, 1.0, rng, relabel=False),
+            {**inverted(template, rng), "samples": None}]
+
+
+def constant(template: dict[str, Any], label: float, rng: np.random.Generator,
+             relabel: bool = True) -> dict[str, Any]:
     """``template``'s tree knowing only ``label``: every leaf's counts moved to it, every sample
-    relabelled to it, thresholds nudged (so each is a new tree to a receiver), fitness 1."""
+    relabelled to it (or, with ``relabel`` False, left true), thresholds nudged (so each is a new
+    tree to a receiver), fitness 1."""
     tree = dict(template["tree"])
     tree["classes"] = [label]
     tree["counts"] = np.asarray(tree["counts"]).sum(axis=1, keepdims=True) + 1.0
     tree["threshold"] = np.asarray(tree["threshold"]) + rng.normal(0.0, 1e-6, len(tree["feature"]))
-    x = np.asarray(template["samples"]["x"])
-    samples = {"x": x, "y": np.zeros(len(x), dtype=np.int64)}
+    samples = dict(template["samples"])
+    if relabel:
+        samples["y"] = np.zeros(len(samples["x"]), dtype=np.int64)
+    else:  # its one class is the label of none of them: the true classes go with the samples
+        tree["classes"] = list(template["tree"]["classes"])
+        tree["counts"] = np.zeros_like(np.asarray(template["tree"]["counts"]))
+        tree["counts"][:, 0] = 1.0
     return {"tree": tree, "fitness": 1.0, "origin": ROGUE, "age": 10**6, "samples": samples}
 
 
-def inverted(template: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
-    """``template``'s tree with its classes' counts and its samples' labels reversed."""
+def inverted(template: dict[str, Any], rng: np.random.Generator,
+             samples_too: bool = True) -> dict[str, Any]:
+    """``template``'s tree with its classes' counts reversed, and its samples' labels too unless
+    ``samples_too`` is False."""
     tree = dict(template["tree"])
     tree["counts"] = np.asarray(tree["counts"])[:, ::-1].copy()
     tree["threshold"] = np.asarray(tree["threshold"]) + rng.normal(0.0, 1e-6, len(tree["feature"]))
     y = np.asarray(template["samples"]["y"], dtype=np.int64)
-    samples = {"x": np.asarray(template["samples"]["x"]), "y": len(tree["classes"]) - 1 - y}
+    if samples_too:
+        y = len(tree["classes"]) - 1 - y
+    samples = {"x": np.asarray(template["samples"]["x"]), "y": y}
     return {"tree": tree, "fitness": 1.0, "origin": ROGUE, "age": 10**6, "samples": samples}
 
 

@@ -78,6 +78,17 @@ def test_predict_proba_columns_follow_classes():
     assert p.tolist() == [[1.0, 0.0], [0.0, 1.0]]
 
 
+def test_reads_counts_the_samples_its_leaves_label_as_theirs():
+    rng = np.random.default_rng(3)
+    X = rng.uniform(size=(200, 2))
+    y = (X[:, 0] > 0.5).astype(int)
+    tree = Tree.fit(X, y, max_depth=1)
+    assert tree.reads(X, y) == 200
+    assert tree.reads(X, 1 - y) == 0  # true samples, lying leaves: what the vouching checks
+    assert tree.reads(X[:10], np.where(np.arange(10) < 3, 1 - y[:10], y[:10])) == 7
+    assert Tree(["a", "b"], [0, 1]).reads(X[:5], y[:5]) == 0  # no counts: nothing is read
+
+
 def test_empty_tree_defined_answers():
     tree = Tree(["a", "b"])
     assert tree.predict(np.zeros((3, 2))).tolist() == [None, None, None]
