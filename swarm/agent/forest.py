@@ -60,6 +60,7 @@ from swarm.agent.packed import PackedForest
 from swarm.agent.params import FOREST_PARAMS, check_params
 from swarm.agent.reservoir import RecentSamples, Reservoirs
 from swarm.agent.splitcache import SplitCache
+from swarm.agent.stream import Stream
 from swarm.agent.tree import Tree
 
 __all__ = ["EvolutionaryForest", "Member"]
@@ -69,7 +70,6 @@ ADOPTED = "adopted"
 REFUSALS = ("no evidence", "one class", "no better than a guess", "samples disagree",
             "not fitter")
 _CHUNK = 64  # rows of a batch learned together (OOB scores use the trees as of its start)
-_NO_DRAWS = np.zeros(0, dtype=np.int64)
 
 
 @dataclass
@@ -181,7 +181,7 @@ class EvolutionaryForest:
     def _init_population(self) -> None:
         """1. The population: empty trees of fitness ``fitness_init``, no features or classes."""
         P = self.n_trees
-        self._rng = np.random.default_rng(self.seed)
+        self._stream = Stream(self.seed)
         self._features: list[str] = []
         self._fidx: dict[str, int] = {}
         self._classes: list[Any] = []
@@ -192,7 +192,7 @@ class EvolutionaryForest:
         self._since_mut = np.zeros(P, dtype=np.int64)
         self._n_seen = 0
         self._row_cols: tuple = ((), -1, None, None, None)  # a dict's keys, their columns
-        self._res = Reservoirs(P, self.reservoir_size, self._rng)
+        self._res = Reservoirs(P, self.reservoir_size, self._stream)
         self._recent = RecentSamples(self.buffer_size)
         self._pack = PackedForest(P, max(self.max_nodes, 1) + 2, 0)
         self._builder = TreeBuilder(self.max_depth, self.min_samples_leaf, 0.0)
@@ -254,7 +254,7 @@ class EvolutionaryForest:
         for name in new:
             self._fidx[name] = len(self._features)
             self._features.append(name)
-            take = self._rng.random(self.n_trees) < self.feature_fraction
+            take = self._stream.numpy.random(self.n_trees) < self.feature_fraction
             for i, features in enumerate(self._pack.features):
                 if take[i] or not features:
                     self._pack.add_feature(i, name, self._fidx[name])
@@ -374,15 +374,14 @@ class EvolutionaryForest:
     def _learn(self, Xg: np.ndarray, yi: np.ndarray) -> None:
         """Steps 2 to 5 for a batch. The out-of-bag scores (3) of a batch are those of the trees
         as the batch found them, so they are read before its samples are stored (2)."""
-        pk, res, n, rng = self._pack, self._res, yi.size, self._rng
-        rand = rng.random((n, self.n_trees))  # 2. each sample goes to the k smallest
-        inbag, leaf, missing, n_draws = K.route(
-            Xg, yi, rand, self.k, pk.nodes, pk.thr, pk.tcols, pk.counts, pk.lcls, self._fitness,
-            self.fitness_rate, self._powtab, res.n, res.size)  # 3. the out-of-bag scores
+        pk, res, n = self._pack, self._res, yi.size
+        # 2. each sample goes to the k trees of smallest uniform draw; 3. the out-of-bag scores;
+        # and the reservoir slots that in-bag samples evict where the reservoir is full
+        inbag, leaf, missing, draws = K.route(
+            Xg, yi, self._stream.compiled, self.k, pk.nodes, pk.thr, pk.tcols, pk.counts,
+            pk.lcls, self._fitness, self.fitness_rate, self._powtab, res.n, res.size)
         if missing:
             self._give_missing(inbag, yi)
-        # the reservoir slots that in-bag samples evict where the reservoir is full
-        draws = rng.integers(0, res.size, size=n_draws) if n_draws else _NO_DRAWS
         before = self._n_seen
         self._n_seen += n
         recent = self._recent
@@ -448,7 +447,7 @@ class EvolutionaryForest:
         Xs = np.concatenate([res.X[p, : res.n[p]] for p in parents])
         ys = np.concatenate([res.y[p, : res.n[p]] for p in parents])
         if ys.size > self.reservoir_size:
-            keep = np.sort(self._rng.choice(ys.size, self.reservoir_size, replace=False))
+            keep = np.sort(self._stream.numpy.choice(ys.size, self.reservoir_size, replace=False))
             Xs, ys = Xs[keep], ys[keep]
         fitness = float(self._fitness[parents].mean())
         cols = np.array([self._fidx[f] for f in features], dtype=np.int64)
@@ -705,7 +704,7 @@ class EvolutionaryForest:
         n = self._recent.n
         if n == 0:
             return
-        take = self._rng.random(n) < self.k / self.n_trees
+        take = self._stream.numpy.random(n) < self.k / self.n_trees
         if not take.any():
             return
         Xg, yi = self._recent.X[:n][take], self._recent.y[:n][take]
@@ -735,7 +734,7 @@ class EvolutionaryForest:
     # ------------------------------------------------------------ checkpoint
     def state_dict(self) -> dict[str, Any]:
         """The whole state as plain data (numbers, strings, lists, dicts, numpy arrays)."""
-        rng = self._rng.bit_generator.state
+        rng = self._stream.numpy.bit_generator.state
         return {
             "params": self.get_params(),
             "rng": {"bit_generator": rng["bit_generator"], "state": _ints_to_str(rng)},
@@ -755,7 +754,7 @@ class EvolutionaryForest:
     def from_state(cls, d: dict[str, Any]) -> EvolutionaryForest:
         """A forest that predicts and continues learning exactly as the one that made ``d``."""
         forest = cls(**d["params"])
-        forest._rng.bit_generator.state = _str_to_ints(d["rng"]["state"])
+        forest._stream.numpy.bit_generator.state = _str_to_ints(d["rng"]["state"])
         forest._features = list(d["features"])
         forest._fidx = {f: i for i, f in enumerate(forest._features)}
         forest._classes = list(d["classes"])

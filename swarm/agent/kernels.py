@@ -40,6 +40,64 @@ FEW = 7  # classes up to which numpy sums a row left to right (pairwise from 8 o
 jit = njit(cache=True, nogil=True, error_model="numpy")  # IEEE division, no Python checks
 
 
+# ------------------------------------------------------------------------ random draws
+# numpy's PCG64 (XSL-RR) and its uniform and bounded-integer draws, on a swarm.agent.stream state
+# (uint64[6]: state high, low, increment high, low, whether a 32-bit half is kept, that half)
+_MUL_HI = np.uint64(2549297995355413924)
+_MUL_LO = np.uint64(4865540595714422341)
+_LOW32 = np.uint64(0xFFFFFFFF)
+
+
+@jit
+def _next64(st):
+    a, b = st[1], _MUL_LO  # the low halves' full 128-bit product, from 32-bit parts
+    a0, a1, b0, b1 = a & _LOW32, a >> np.uint64(32), b & _LOW32, b >> np.uint64(32)
+    p0, p1, p2 = a0 * b0, a0 * b1, a1 * b0
+    mid = (p0 >> np.uint64(32)) + (p1 & _LOW32) + (p2 & _LOW32)
+    lo = (p0 & _LOW32) | (mid << np.uint64(32))
+    hi = a1 * b1 + (p1 >> np.uint64(32)) + (p2 >> np.uint64(32)) + (mid >> np.uint64(32))
+    hi += st[0] * _MUL_LO + st[1] * _MUL_HI
+    low = lo + st[3]
+    st[0] = hi + st[2] + (np.uint64(1) if low < lo else np.uint64(0))
+    st[1] = low
+    x, rot = st[0] ^ st[1], st[0] >> np.uint64(58)
+    return (x >> rot) | (x << ((np.uint64(64) - rot) & np.uint64(63)))
+
+
+@jit
+def _next32(st):
+    if st[4]:
+        st[4] = np.uint64(0)
+        return st[5]
+    v = _next64(st)
+    st[4], st[5] = np.uint64(1), v >> np.uint64(32)
+    return v & _LOW32
+
+
+@jit
+def uniforms(st, out):
+    """Fill ``out`` as ``Generator.random(out.shape)`` would."""
+    flat = out.reshape(-1)
+    for i in range(flat.size):
+        flat[i] = np.float64(_next64(st) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@jit
+def slots(st, R, n):
+    """``Generator.integers(0, R, size=n)`` (2 <= R < 2**32: Lemire's method on 32-bit
+    draws, as numpy does)."""
+    out = np.empty(n, np.int64)
+    excl = np.uint64(R)
+    for i in range(n):
+        m = _next32(st) * excl
+        if (m & _LOW32) < excl:
+            floor = (_LOW32 - (excl - np.uint64(1))) % excl
+            while (m & _LOW32) < floor:
+                m = _next32(st) * excl
+        out[i] = np.int64(m >> np.uint64(32))
+    return out
+
+
 # --------------------------------------------------------------------------------- walking
 @jit
 def walk(nodes, thr, tcols, i, x):
@@ -83,12 +141,15 @@ def paths(X, trees, nodes, thr, tcols, meta):
 
 # ------------------------------------------------------------------------ learning a batch
 @jit
-def route(X, y, rand, k, nodes, thr, tcols, counts, lcls, fitness, a, powtab, resn, R):
-    """Steps 2 and 3 for a batch: the ``k`` trees of smallest ``rand`` take each row (in-bag);
-    every tree's leaf for each row; F <- a F' + (1 - a) F for the out-of-bag rows, in order
-    (the trees as the batch found them). Returns (inbag, leaf, whether an in-bag tree lacks a
-    row's class, reservoir slots to draw at random)."""
-    n, P = rand.shape
+def route(X, y, st, k, nodes, thr, tcols, counts, lcls, fitness, a, powtab, resn, R):
+    """Steps 2 and 3 for a batch: each row draws a uniform per tree (from the stream state
+    ``st``) and the ``k`` trees of smallest draw take it (in-bag); every tree's leaf for each
+    row; F <- a F' + (1 - a) F for the out-of-bag rows, in order (the trees as the batch found
+    them). Returns (inbag, leaf, whether an in-bag tree lacks a row's class, the reservoir slots
+    that in-bag rows evict where the reservoir is full, drawn after the uniforms)."""
+    n, P = y.size, fitness.size
+    rand = np.empty((n, P))
+    uniforms(st, rand)
     inbag = np.zeros((n, P), np.bool_)
     leaf = np.empty((n, P), np.int64)
     correct = np.zeros((n, P), np.bool_)
@@ -110,7 +171,7 @@ def route(X, y, rand, k, nodes, thr, tcols, counts, lcls, fitness, a, powtab, re
         for r in range(n):
             c += inbag[r, i]
         draws += max(0, c - max(0, R - resn[i]))
-    return inbag, leaf, missing, draws
+    return inbag, leaf, missing, slots(st, R, draws)
 
 
 @jit

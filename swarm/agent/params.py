@@ -76,7 +76,7 @@ def _is_real(value: Any) -> bool:
 FOREST_PARAMS: dict[str, Param] = {
     "n_trees": Param(int, low=2),
     "k": Param(int, low=1, below="n_trees"),
-    "reservoir_size": Param(int, low=2),
+    "reservoir_size": Param(int, low=2, high=2**31),  # the kernels' slot draws take 32 bits
     "feature_fraction": Param(float, low=0, high=1, open_low=True),
     "fitness_rate": Param(float, low=0, high=1, open_low=True),
     "fitness_init": Param(float, low=0, high=1),

@@ -8,9 +8,12 @@ indices. Each slot also remembers the tree-local leaf its sample sits in (for th
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from swarm.agent.stream import Stream
 
 __all__ = ["RecentSamples", "Reservoirs"]
 
@@ -21,11 +24,12 @@ Marks = tuple[list[int], list[int]]
 
 
 class Reservoirs:
-    """``size`` sample slots for each of ``n_trees`` trees; ``rng`` picks the slots evicted."""
+    """``size`` sample slots for each of ``n_trees`` trees; ``stream`` (the forest's
+    :class:`swarm.agent.stream.Stream`) picks the slots evicted."""
 
-    def __init__(self, n_trees: int, size: int, rng: np.random.Generator) -> None:
+    def __init__(self, n_trees: int, size: int, stream: Stream) -> None:
         self.size = size
-        self.rng = rng
+        self.stream = stream
         self.X = np.zeros((n_trees, size, 0))
         self.y = np.zeros((n_trees, size), dtype=np.int64)
         self.n = np.zeros(n_trees, dtype=np.int64)
@@ -51,7 +55,7 @@ class Reservoirs:
         marked_trees: list[int] = []
         marked_leaves: list[int] = []
         if n_full:
-            slot[full] = self.rng.integers(0, R, size=n_full)
+            slot[full] = self.stream.numpy.integers(0, R, size=n_full)
             # the evicted samples leave their leaves (an index may be stale: filtered on use)
             marked_trees += trees[full].tolist()
             marked_leaves += self.leaf[trees[full], slot[full]].tolist()
@@ -78,7 +82,8 @@ class Reservoirs:
         marked_trees: list[int] = []
         marked_leaves: list[int] = []
         if full:
-            for q, slot in zip(full, self.rng.integers(0, R, size=len(full)).tolist(), strict=True):
+            drawn = self.stream.numpy.integers(0, R, size=len(full)).tolist()
+            for q, slot in zip(full, drawn, strict=True):
                 slots[q] = slot
                 marked_trees.append(trees_l[q])
                 marked_leaves.append(int(self.leaf[trees_l[q], slot]))
