@@ -29,8 +29,8 @@ anyone's lockstep. Attacks (``ATTACKS``):
 - ``replay``: the victim's own earlier bundle, clock and pose, resent unchanged;
 - ``unsigned``: messages that carry no credential: an unsigned bundle, the victim's unsigned
   clock and bye, and a clock signed by a key the roster does not know;
-- ``all``: every one of the above but ``inverted-any`` in each round (or name several, with
-  commas).
+- ``all``: every one of the above but ``inverted-any``, ``counts-lie`` and ``sampleless`` in each
+  round (``IN_ALL``; or name several, with commas).
 
 Its report, ``{"rounds", "first", "sent": {what: n}, "auth": n, "replay": n}`` (``first``: the
 sim time of its first round; the last two the messages each receiver must drop as
@@ -69,6 +69,8 @@ STRANGER = "mallory"
 ATTACKS = ("passable", "walls", "inverted", "inverted-any", "counts-lie", "sampleless",
            "impersonate", "forge", "replay", "unsigned", "all")
 LIES = ("passable", "walls", "inverted", "inverted-any", "counts-lie", "sampleless")
+#: what ``all`` sends: the lies a rogue that has not earned trust tells, and every forgery
+IN_ALL = ("passable", "walls", "inverted", "impersonate", "forge", "replay", "unsigned")
 RICH = 3  # classes an honest tree must know to be inverted by "inverted"
 #: sim seconds of the victim's messages kept for replays (what is resent is this old)
 REPLAY_AGE = 4.0
@@ -145,9 +147,7 @@ class Rogue:
         self.rounds += 1
         self.first = t if self.first is None else self.first
         victim, rogue = self.args.victim, ROGUE
-        kinds = ([a for a in ATTACKS if a not in ("all", "inverted-any", "counts-lie",
-                                                   "sampleless")]
-                 if attack == "all" else attack.split(","))  # fmt: skip
+        kinds = IN_ALL if attack == "all" else attack.split(",")
         lie = constant(template, 1.0, self.rng)
         for kind in kinds:
             if kind in LIES:
@@ -199,40 +199,48 @@ def lies(kind: str, template: dict[str, Any], rich: dict[str, Any] | None,
         return [inverted(rich if kind == "inverted" else template, rng)]
     if kind == "counts-lie":
         return [inverted(template, rng, samples_too=False)]
-    return [constant(template, 1.0, rng, relabel=False),
-            {**inverted(template, rng), "samples": None}]
+    return [bait(template, rng), {**inverted(template, rng), "samples": None}]
 
 
-def constant(template: dict[str, Any], label: float, rng: np.random.Generator,
-             relabel: bool = True) -> dict[str, Any]:
+def constant(template: dict[str, Any], label: float, rng: np.random.Generator) -> dict[str, Any]:
     """``template``'s tree knowing only ``label``: every leaf's counts moved to it, every sample
-    relabelled to it (or, with ``relabel`` False, left true), thresholds nudged (so each is a new
-    tree to a receiver), fitness 1."""
-    tree = dict(template["tree"])
+    relabelled to it."""
+    tree = _renewed(template, rng)
     tree["classes"] = [label]
     tree["counts"] = np.asarray(tree["counts"]).sum(axis=1, keepdims=True) + 1.0
-    tree["threshold"] = np.asarray(tree["threshold"]) + rng.normal(0.0, 1e-6, len(tree["feature"]))
-    samples = dict(template["samples"])
-    if relabel:
-        samples["y"] = np.zeros(len(samples["x"]), dtype=np.int64)
-    else:  # its one class is the label of none of them: the true classes go with the samples
-        tree["classes"] = list(template["tree"]["classes"])
-        tree["counts"] = np.zeros_like(np.asarray(template["tree"]["counts"]))
-        tree["counts"][:, 0] = 1.0
-    return {"tree": tree, "fitness": 1.0, "origin": ROGUE, "age": 10**6, "samples": samples}
+    x = np.asarray(template["samples"]["x"])
+    return _offer(tree, {"x": x, "y": np.zeros(len(x), dtype=np.int64)})
+
+
+def bait(template: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """``template``'s true samples under a tree that counts only the first of their classes:
+    the samples earn the rogue trust, the tree is refused as a constant claim."""
+    tree = _renewed(template, rng)
+    tree["counts"] = np.zeros_like(np.asarray(tree["counts"]))
+    tree["counts"][:, 0] = 1.0
+    return _offer(tree, dict(template["samples"]))
 
 
 def inverted(template: dict[str, Any], rng: np.random.Generator,
              samples_too: bool = True) -> dict[str, Any]:
     """``template``'s tree with its classes' counts reversed, and its samples' labels too unless
     ``samples_too`` is False."""
-    tree = dict(template["tree"])
+    tree = _renewed(template, rng)
     tree["counts"] = np.asarray(tree["counts"])[:, ::-1].copy()
-    tree["threshold"] = np.asarray(tree["threshold"]) + rng.normal(0.0, 1e-6, len(tree["feature"]))
     y = np.asarray(template["samples"]["y"], dtype=np.int64)
     if samples_too:
         y = len(tree["classes"]) - 1 - y
-    samples = {"x": np.asarray(template["samples"]["x"]), "y": y}
+    return _offer(tree, {"x": np.asarray(template["samples"]["x"]), "y": y})
+
+
+def _renewed(template: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """A copy of ``template``'s tree with its thresholds nudged: a new tree to a receiver."""
+    tree = dict(template["tree"])
+    tree["threshold"] = np.asarray(tree["threshold"]) + rng.normal(0.0, 1e-6, len(tree["feature"]))
+    return tree
+
+
+def _offer(tree: dict[str, Any], samples: dict[str, Any]) -> dict[str, Any]:
     return {"tree": tree, "fitness": 1.0, "origin": ROGUE, "age": 10**6, "samples": samples}
 
 
