@@ -45,10 +45,12 @@ class PathFollower:
     _index: int = 0
     _turning: bool = False
     _points: list[tuple[float, float]] = field(default_factory=list)
+    _segments: list[tuple[float, float, float, float, float]] = field(default_factory=list)
 
     def set_path(self, waypoints: list[tuple[float, float]]) -> None:
         self._path = np.asarray(waypoints, dtype=float).reshape(-1, 2)
         self._points = [(float(px), float(py)) for px, py in self._path]
+        self._segments = _segments(self._points)
         self._index = 0
         self.off_path = 0.0
         self._turning = False
@@ -96,10 +98,8 @@ class PathFollower:
 
     def _advance(self, x: float, y: float) -> None:
         """Move the index to the nearest segment ahead (never back), within ``WINDOW`` points."""
-        points = self._points[self._index:self._index + WINDOW]
-        distances = _segment_distances(points, x, y)
-        nearest = min(range(len(distances)), key=distances.__getitem__)
-        self.off_path = distances[nearest]
+        self.off_path, nearest = _nearest_segment(
+            self._segments, self._points, self._index, self._index + WINDOW - 1, x, y)
         self._index += nearest
 
     def _target(self, x: float, y: float) -> tuple[float, float]:
@@ -119,18 +119,28 @@ def wrap_angle(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
-def _segment_distances(path: list[tuple[float, float]], x: float, y: float) -> list[float]:
-    """Distance from (x, y) to each segment path[i] -> path[i+1] (or to the one point).
+def _segments(points: list[tuple[float, float]]) -> list[tuple[float, float, float, float, float]]:
+    """Each segment points[i] -> points[i+1] as (ax, ay, dx, dy, squared length, at least 1e-12)."""
+    return [(ax, ay, bx - ax, by - ay, max((bx - ax) * (bx - ax) + (by - ay) * (by - ay), 1e-12))
+            for (ax, ay), (bx, by) in zip(points, points[1:])]
 
-    Plain floats: the window is a few points, where numpy's per-call cost would dominate."""
-    if len(path) == 1:
-        return [math.hypot(path[0][0] - x, path[0][1] - y)]
-    out = []
-    for (ax, ay), (bx, by) in zip(path, path[1:]):
-        dx, dy = bx - ax, by - ay
-        t = min(max(((x - ax) * dx + (y - ay) * dy) / max(dx * dx + dy * dy, 1e-12), 0.0), 1.0)
-        out.append(math.hypot(ax + t * dx - x, ay + t * dy - y))
-    return out
+
+def _nearest_segment(segments, points, start: int, stop: int, x: float, y: float
+                     ) -> tuple[float, int]:
+    """Distance from (x, y) to the nearest of segments[start:stop] (the first of equals), and
+    its place from ``start``; to the one point ``points[start]`` when no segment is left.
+
+    Plain floats and no calls but hypot: it runs every control period over a few segments."""
+    if start >= len(segments):
+        return math.hypot(points[start][0] - x, points[start][1] - y), 0
+    best, nearest = math.inf, 0
+    for k, (ax, ay, dx, dy, length2) in enumerate(segments[start:stop]):
+        t = ((x - ax) * dx + (y - ay) * dy) / length2
+        t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
+        distance = math.hypot(ax + t * dx - x, ay + t * dy - y)
+        if distance < best:
+            best, nearest = distance, k
+    return best, nearest
 
 
 @dataclass

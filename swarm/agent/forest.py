@@ -715,6 +715,12 @@ class EvolutionaryForest:
         self._store(rows, trees, Xg, yi, node[:, 0] - self._pack.off[i])
         self._count(path, np.ones((yi.size, 1), dtype=bool), yi, trees=[i])
 
+    def population(self) -> tuple[list[float], list[int], list[str]]:
+        """Every tree's fitness, node count and origin, read where they live (no tree is made:
+        the agent asks each telemetry tick)."""
+        nodes = self._pack.meta[: self.n_trees, K.LIVE].tolist()
+        return self._fitness.tolist(), nodes, list(self._origin)
+
     def stats(self) -> list[dict[str, Any]]:
         """Fitness, size, age and origin of every tree."""
         fitness, age, samples = self._fitness.tolist(), self._age.tolist(), self._res.n.tolist()

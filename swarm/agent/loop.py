@@ -451,7 +451,7 @@ class Agent:
         for offer in due:
             if self._hears(offer):
                 self._adopt(offer, t)
-        alive_foreign = sum(1 for s in self.forest.stats() if s["origin"] != "self")
+        alive_foreign = sum(1 for origin in self.forest.population()[2] if origin != "self")
         self.record.trees_culled = max(0, self.record.trees_adopted - alive_foreign)
         self.record.network = self.gossip.counters()
 
@@ -637,11 +637,10 @@ class Agent:
             self.gossip.publish_pose(obs.time, obs.x, obs.y, obs.yaw)
         if not (self.learns and self.recording) or not self._every["forest_log"].due(obs.time):
             return
-        stats = self.forest.stats()
-        if stats:
-            fitness = [s["fitness"] for s in stats]
-            size = float(np.mean([s["nodes"] for s in stats]))
-            self.telemetry.forest(obs.time, max(fitness), float(np.mean(fitness)), size)
+        fitness, nodes, _ = self.forest.population()
+        if fitness:
+            self.telemetry.forest(obs.time, max(fitness), float(np.mean(fitness)),
+                                  float(np.mean(nodes)))
 
 
 def check_state(state: dict[str, Any], cfg: AgentConfig) -> EvolutionaryForest | None:

@@ -27,8 +27,7 @@ or reversing hard cannot tip it onto its nose either.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -79,9 +78,15 @@ class SimulationDiverged(RuntimeError):
     """The physics produced non-finite or absurd state; the world must be reset."""
 
 
-@dataclass(frozen=True)
-class Observation:
-    """What the robot knows after a step. ``speed`` is the signed forward body speed (m/s)."""
+class Observation(NamedTuple):
+    """What the robot knows after a step. ``speed`` is the signed forward body speed (m/s).
+
+    ``upright``: whether the robot's body z axis points up (its z component > ``UPRIGHT_MIN_Z``).
+    False means the robot has tipped over: a failure (reset the world), not a state to drive on
+    from. ``bump``: the (row, col) of the wall cell the robot touches at the end of the step, or
+    None; it says that something stops the robot there, not what the ground there looks like.
+    (A named tuple: one is made every control period, and a frozen dataclass costs several times
+    as much to make.)"""
 
     time: float
     x: float
@@ -92,11 +97,7 @@ class Observation:
     command: tuple[float, float]
     cell: tuple[int, int]
     upright: bool = True
-    """Whether the robot's body z axis points up (its z component > ``UPRIGHT_MIN_Z``). False means
-    the robot has tipped over: a failure (reset the world), not a state to drive on from."""
     bump: tuple[int, int] | None = None
-    """The bumper: the (row, col) of the wall cell the robot touches at the end of the step, or
-    None. It says that something stops the robot there, not what the ground there looks like."""
 
 
 def heightfield(m: Map) -> np.ndarray:
@@ -228,6 +229,7 @@ class World:
         self._dof = np.array(
             [self.model.jnt_dofadr[self.model.joint(n).id] for n in ("wheel_left", "wheel_right")]
         )
+        self._dof_left, self._dof_right = (int(v) for v in self._dof)
         self._qpos_wheel = np.array(
             [self.model.jnt_qposadr[self.model.joint(n).id] for n in ("wheel_left", "wheel_right")]
         )
@@ -309,13 +311,16 @@ class World:
 
     def observe(self) -> Observation:
         """The robot's current observation (no physics step)."""
+        return self._observe(self.data.qpos.tolist(), self.data.qvel.tolist())
+
+    def _observe(self, qpos: list[float], qvel: list[float]) -> Observation:
         d = self.data
-        x, y, _, w, qx, qy, qz = d.qpos[0:7].tolist()
-        vx, vy = d.qvel[0:2].tolist()
+        x, y, _, w, qx, qy, qz = qpos[0:7]
+        vx, vy = qvel[0:2]
         # world z component of the body z axis, from the quaternion
         up = 1.0 - 2.0 * (qx * qx + qy * qy)
         yaw = math.atan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-        wl, wr = d.qvel[self._dof].tolist()
+        wl, wr = qvel[self._dof_left], qvel[self._dof_right]
         return Observation(
             time=float(d.time),
             x=x,
@@ -354,7 +359,8 @@ class World:
         Commands beyond ``MAX_WHEEL_SPEED`` are clipped; NaN or infinite ones raise ValueError.
         """
         try:
-            left, right = (float(v) for v in command)
+            left, right = command
+            left, right = float(left), float(right)
         except (TypeError, ValueError):
             msg = f"command must be (left, right) wheel speeds, got {command!r}"
             raise ValueError(msg) from None
@@ -364,20 +370,20 @@ class World:
         right = min(max(right, -MAX_WHEEL_SPEED), MAX_WHEEL_SPEED)
         self._command = (left, right)
         d = self.data
-        x, y = d.qpos[0:2].tolist()
-        self._set_damping(self._cell(x, y))
-        d.ctrl[0] = left / WHEEL_RADIUS
-        d.ctrl[1] = right / WHEEL_RADIUS
+        qpos = d.qpos
+        self._set_damping(self._cell(float(qpos[0]), float(qpos[1])))
+        d.ctrl[0:2] = (left / WHEEL_RADIUS, right / WHEEL_RADIUS)
         bad_before = self._instability_warnings()
         mujoco.mj_step(self.model, d, nstep=self._nstep)
-        state = d.qpos.tolist() + d.qvel.tolist()
-        if self._instability_warnings() != bad_before or not all(map(math.isfinite, state)):
+        qpos, qvel = qpos.tolist(), d.qvel.tolist()
+        if (self._instability_warnings() != bad_before or not all(map(math.isfinite, qpos))
+                or not all(map(math.isfinite, qvel))):
             raise SimulationDiverged(
                 f"simulation diverged at t={d.time:.3f} s (map {self.map.name}); reset the world"
             )
-        obs = self.observe()
+        obs = self._observe(qpos, qvel)
         x0, x1, y0, y1 = self.map.extent
-        if not (x0 <= obs.x < x1 and y0 <= obs.y < y1) or state[2] < -1.0:
+        if not (x0 <= obs.x < x1 and y0 <= obs.y < y1) or qpos[2] < -1.0:
             raise SimulationDiverged(f"robot left the map at t={d.time:.3f} s; reset the world")
         return obs
 

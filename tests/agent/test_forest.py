@@ -132,6 +132,10 @@ def test_adopted_good_tree_survives_and_helps():
     for x, label in zip(X, y, strict=True):
         receiver.learn_one({str(j): v for j, v in enumerate(x)}, int(label))
     assert "robot-a" in [s["origin"] for s in receiver.stats()]
+    fitness, nodes, origins = receiver.population()   # the agent's cheap read of the same
+    assert (fitness, nodes, origins) == tuple(
+        [s[k] for s in receiver.stats()] for k in ("fitness", "nodes", "origin"))
+    assert len(set(nodes)) > 1
 
 
 def test_adopted_inverted_tree_dies_out():
