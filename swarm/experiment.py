@@ -104,7 +104,7 @@ def reduce_trial(trial: dict[str, Any], code: int, records: list[dict[str, Any]]
         "per_robot": [{k: r.get(k) for k in ("robot", "status", "goal_times", "distance",
                                              "samples", "stuck", "trees_sent", "trees_received",
                                              "trees_adopted", "trees_culled", "refused",
-                                             "max_lag", "time_on")}
+                                             "max_lag", "time_on", "ground_belief")}
                       for r in records],
         "accuracy": [r.get("accuracy", []) for r in records],
     }

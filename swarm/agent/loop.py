@@ -37,6 +37,7 @@ from swarm.world.task import belief_accuracy, oracle_costs
 from swarm.world.terrain import KP_CLASSES, TERRAIN_TYPES
 
 MAX_STUCK_LOG = 50          # stuck events whose (t, x, y, yaw) the record keeps
+GROUND_BELIEF_EVERY = 10.0   # sim s between the record's notes of the belief on each ground type
 SHARE_XY_KEPT = 10          # share periods for which it keeps where it was (a bundle is due after
 #                             one; an older one, from a peer released from the lockstep, is judged
 #                             by where the robot is now)
@@ -86,6 +87,9 @@ class Record:
     # kept: no peer was released from the lockstep; events: each release and return (Lockstep)
     determinism: dict[str, Any] = field(default_factory=lambda: {"kept": True, "events": []})
     accuracy: list[tuple[float, float]] = field(default_factory=list)
+    #: (sim t, {true ground type: mean believed Kp of its cells}) at the first belief of each
+    #: GROUND_BELIEF_EVERY sim s: what the robot made of each kind of ground, and when
+    ground_belief: list[tuple[float, dict[str, float]]] = field(default_factory=list)
     time_on: dict[str, float] = field(default_factory=dict)  # sim s on each true ground type
     network: dict[str, int] = field(default_factory=dict)
     #: the radio: comm_range (m, None: unlimited), message_loss, and trees by verdict
@@ -185,6 +189,8 @@ class Agent:
         self._measured = np.full(self.map.shape, np.nan)      # the class this robot measured
         self._believed = np.ones(self.map.shape)
         self._knowledge: tuple[int, ...] = ()      # what the belief was last computed from
+        self._grounds = [(t.name, self.map.types == k) for k, t in enumerate(TERRAIN_TYPES)
+                         if (self.map.types == k).any()]
         self._costs = np.ones(self.map.shape)
 
     # -- the loop ---------------------------------------------------------------------------
@@ -370,11 +376,19 @@ class Agent:
         self._costs = with_clearance(np.where(self._blocked, np.inf, self._costs),
                                      self.cfg.wall_clearance)
         self.record.accuracy.append((round(t, 3), round(belief_accuracy(self.map, believed), 4)))
+        self._note_ground_belief(t, believed)
         walls = np.isinf(self._costs) != np.isinf(previous)
         with np.errstate(invalid="ignore"):
             ratio = self._costs / previous
         moved = np.isfinite(ratio) & ((ratio > 1.5) | (ratio < 1 / 1.5))
         return bool(walls.any() or moved.mean() > self.cfg.replan_change)
+
+    def _note_ground_belief(self, t: float, believed: np.ndarray) -> None:
+        noted = self.record.ground_belief
+        if noted and t // GROUND_BELIEF_EVERY <= noted[-1][0] // GROUND_BELIEF_EVERY:
+            return
+        noted.append((round(t, 3), {name: round(float(believed[cells].mean()), 3)
+                                    for name, cells in self._grounds}))
 
     def _belief_proba(self) -> np.ndarray:
         """P(class) of every cell, columns in KP_CLASSES order (unseen classes get 0)."""

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from swarm.agent.loop import Agent, robot_seeds
+from swarm.agent.loop import GROUND_BELIEF_EVERY, Agent, robot_seeds
 from swarm.config import AgentConfig
 from swarm.world.maps import MAP_NAMES, from_types, load_map
 from swarm.world.terrain import TYPE_INDEX
@@ -51,6 +51,16 @@ def test_solo_learns_to_avoid_mud_and_beats_blind():
         assert set(record.time_on) <= {"meadow", "mud"}
         assert sum(record.time_on.values()) == pytest.approx(record.sim_time, abs=1e-6)
     assert solo.time_on["mud"] < 0.5 * blind.time_on["mud"]     # it learned to go round
+    # the belief on each ground type, noted at most once every GROUND_BELIEF_EVERY sim s (at
+    # a belief's refresh): blind believes everything passable to the end; solo comes to
+    # believe mud slow
+    for record in (blind, solo):
+        slots = [t // GROUND_BELIEF_EVERY for t, _ in record.ground_belief]
+        assert slots == sorted(set(slots)) and slots[0] == 0
+    assert len(solo.ground_belief) > 0.8 * solo.sim_time / GROUND_BELIEF_EVERY
+    assert all(set(kp.values()) == {1.0} for _, kp in blind.ground_belief)
+    assert solo.ground_belief[0][1]["mud"] == 1.0
+    assert solo.ground_belief[-1][1]["mud"] < 0.3 < 0.9 < solo.ground_belief[-1][1]["meadow"]
 
 
 def test_same_seed_same_run():
