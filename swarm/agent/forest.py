@@ -511,9 +511,12 @@ class EvolutionaryForest:
         return np.asarray(labels.tolist()) if len(kinds) == 1 else labels
 
     # -------------------------------------------------------------- exchange
-    def fittest(self, n: int = 1) -> list[Member]:
-        """The ``n`` fittest trees (copies), best first."""
-        order = np.argsort(-self._fitness, kind="stable")[:n]
+    def fittest(self, n: int = 1, origin: str | None = None) -> list[Member]:
+        """The ``n`` fittest trees (copies), best first; of ``origin`` only when given."""
+        order = np.argsort(-self._fitness, kind="stable")
+        if origin is not None:
+            order = [i for i in order if self._origin[i] == origin]
+        order = order[:n]
         return [
             Member(
                 self._pack.tree(int(i)).copy(),

@@ -474,10 +474,9 @@ class Agent:
             return
         # its own fittest trees: a peer's trees reached every peer from that peer already, and
         # sending them on again would only flood the others with variants of the same knowledge
-        own = [m for m in self.forest.fittest(self.forest.n_trees) if m.origin == "self"]
         offers = [{"tree": m.tree.to_dict(), "fitness": float(m.fitness), "origin": self.id,
                    "age": int(m.age), "samples": {"x": m.samples[0], "y": m.samples[1]}}
-                  for m in own[: self.cfg.share_trees]]
+                  for m in self.forest.fittest(self.cfg.share_trees, origin="self")]
         if offers:
             self.gossip.publish_trees(offers, t, at=self._xy)
             self.record.trees_sent += len(offers)

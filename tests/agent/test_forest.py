@@ -132,6 +132,13 @@ def test_adopted_good_tree_survives_and_helps():
     for x, label in zip(X, y, strict=True):
         receiver.learn_one({str(j): v for j, v in enumerate(x)}, int(label))
     assert "robot-a" in [s["origin"] for s in receiver.stats()]
+    everyone = receiver.fittest(receiver.n_trees)
+    assert [m.fitness for m in everyone] == sorted((m.fitness for m in everyone), reverse=True)
+    own = [m for m in everyone if m.origin == "self"][:3]
+    assert 0 < len(own) < receiver.n_trees      # it kept robot-a's tree, so some are not its own
+    assert [(m.fitness, m.tree.to_dict()["threshold"].tolist()) for m in own] == [
+        (m.fitness, m.tree.to_dict()["threshold"].tolist())
+        for m in receiver.fittest(3, origin="self")]
     fitness, nodes, origins = receiver.population()   # the agent's cheap read of the same
     assert (fitness, nodes, origins) == tuple(
         [s[k] for s in receiver.stats()] for k in ("fitness", "nodes", "origin"))
