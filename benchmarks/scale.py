@@ -94,7 +94,7 @@ def measure(n: int, args: argparse.Namespace, folder: Path) -> dict[str, float]:
     sampler = Sampler(out, n)
     sampler.start()
     agent_args = {"map": args.map, "mode": "exchange", "seed": args.seed,
-                  "time_limit": args.seconds, "quiet": True}
+                  "time_limit": args.seconds, "quiet": True, "config": args.config}
     code, records = launch(n, agent_args, out, f"scale-{n}", echo=False)
     sampler.done.set()
     sampler.join()
@@ -128,6 +128,7 @@ def main() -> None:
     p.add_argument("--seconds", type=float, default=120.0, help="sim seconds each swarm runs")
     p.add_argument("--map", default="bands")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--config", help="a TOML config for the agents (e.g. another clock_period)")
     args = p.parse_args()
     sizes = [int(v) for v in args.sizes.split(",")]
     rows = []

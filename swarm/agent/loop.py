@@ -504,13 +504,13 @@ class Agent:
         if not self.learns or offer.get("origin") == self.id:
             return
         try:
+            key = _tree_key(offer["tree"])
+            if key in self._seen_trees:    # judged already (a peer sends its fittest each share)
+                return
             tree = Tree.from_dict(offer["tree"])
-        except (TreeFormatError, KeyError, TypeError) as exc:
+        except (TreeFormatError, KeyError, TypeError, ValueError) as exc:
             self.record.trees_rejected += 1
             self.telemetry.event(t, f"rejected a tree from {offer.get('sender')}: {exc}")
-            return
-        key = _tree_key(offer["tree"])
-        if key in self._seen_trees:
             return
         self._seen_trees.add(key)
         samples = offer.get("samples")
