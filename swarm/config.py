@@ -138,7 +138,7 @@ class AgentConfig(_Section):
         "telemetry_period", "goal_radius", "cruise_speed", "share_trees", "switch_gain",
         "replan_change", "off_path", "surprise_period", "clock_period", "peer_grace",
         "startup_wait", "progress_period", "forest_log_period", "risk_penalty", "blocked_above",
-        "trust_threshold", "trust_radius",
+        "trust_threshold", "trust_radius", "bump_samples",
     )
 
     map: str = "bands"
@@ -164,6 +164,7 @@ class AgentConfig(_Section):
     risk_penalty: float = 20.0         # crossing cost added per unit of the chance a cell is a wall
     blocked_above: float = 0.5         # a cell more likely a wall than this is one
     wall_clearance: float = 3.0        # extra cost of a cell that touches a wall
+    bump_samples: int = 1              # looks at a wall its bumper felt that it learns (Kp 0)
     replan_change: float = 0.002       # share of cells whose cost changed by half that forces one
     switch_gain: float = 0.2           # a changed belief swaps the path only for one this cheaper
     off_path: float = 1.5              # metres off the planned path that force a replan

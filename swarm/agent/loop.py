@@ -345,7 +345,7 @@ class Agent:
             return False
         self.record.bumps += 1
         self.telemetry.event(t, f"bumped into cell {cell}: marked blocked")
-        return self._learn([self._labeler.blocked(cell)]) or True
+        return self._learn([self._labeler.blocked(cell)] * self.cfg.bump_samples) or True
 
     def _refresh_belief(self, t: float) -> bool:
         """Recompute every cell's crossing cost from what this robot knows now; True if it
