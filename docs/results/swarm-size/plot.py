@@ -101,9 +101,12 @@ def plot(data: dict[str, dict[int, dict]], sizes: list[int]) -> None:
     fig, axes = plt.subplots(1, 3, figsize=(16, 5.2), dpi=100)
     draw_series(axes, data, sizes)
     label_axes(axes, sizes)
-    fig.suptitle("bands map, 1 trial (seed 0) per N and mode, 150 sim s limit; n per point = N "
-                 "robots of that trial; error bars: 95% CI of the mean over those robots "
-                 "(Student t)", fontsize=10)
+    protocol = json.loads((HERE / "protocol.json").read_text())
+    trials = protocol["trials"]
+    fig.suptitle(f"bands map, {trials} trial{'s' if trials > 1 else ''} (seeds {protocol['seed']} "
+                 f"to {protocol['seed'] + trials - 1}) per N and mode, "
+                 f"{protocol['time_limit']:g} sim s limit; n per point = N robots x {trials}; "
+                 "error bars: 95% CI of the mean over those robots (Student t)", fontsize=10)
     fig.tight_layout()
     fig.savefig(HERE / "swarm-size.png")
 
