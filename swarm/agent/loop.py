@@ -189,8 +189,8 @@ class Agent:
         self._measured = np.full(self.map.shape, np.nan)      # the class this robot measured
         self._believed = np.ones(self.map.shape)
         self._knowledge: tuple[int, ...] = ()      # what the belief was last computed from
-        self._grounds = [(t.name, self.map.types == k) for k, t in enumerate(TERRAIN_TYPES)
-                         if (self.map.types == k).any()]
+        masks = ((t.name, self.map.types == k) for k, t in enumerate(TERRAIN_TYPES))
+        self._grounds = [(name, cells) for name, cells in masks if cells.any()]
         self._costs = np.ones(self.map.shape)
 
     # -- the loop ---------------------------------------------------------------------------
