@@ -12,7 +12,8 @@ Per swarm size it prints:
   N = 1's:
   with the machine to itself, the aggregate rate is the cores times that, as long as there are
   at least as many agents as cores;
-- RSS per agent: the mean over agents of each agent process's largest resident set (MB);
+- memory per agent: the mean over agents of each agent process's largest proportional set
+  size (MB: a page shared by k processes counts 1/k; see process_stats);
 - messages per robot per sim-second: messages a robot received (all kinds) over its sim time;
 - exchange share: the CPU time an agent spent in the mesh (sending: encode, sign, put;
   receiving: decode, check, apply; zenoh's callbacks: size, signature, rate), from the mesh's
@@ -37,26 +38,30 @@ CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 
 
 def process_stats(pid: int) -> tuple[float, float] | None:
-    """(resident MB, CPU seconds) of a live process, None once it is gone."""
+    """(proportional set size in MB, CPU seconds) of a live process, None once it is gone.
+
+    The proportional set size counts a page shared by k processes as 1/k of a page: zenoh's
+    shared-memory segments and the libraries, mapped by every agent, would otherwise count 32
+    times at N = 32 (an agent's resident set was 840 MB there, 480 MB of it shared memory)."""
     try:
-        status = Path(f"/proc/{pid}/status").read_text()
+        rollup = Path(f"/proc/{pid}/smaps_rollup").read_text()
         fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     except OSError:
         return None
-    rss_kb = next((int(line.split()[1]) for line in status.splitlines()
-                   if line.startswith("VmRSS:")), None)
-    if rss_kb is None:  # a zombie: exited, not yet reaped
+    pss_kb = next((int(line.split()[1]) for line in rollup.splitlines()
+                   if line.startswith("Pss:")), None)
+    if pss_kb is None:  # a zombie: exited, not yet reaped
         return None
-    return rss_kb / 1024, (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
+    return pss_kb / 1024, (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
 
 
 class Sampler(threading.Thread):
-    """Every half second: each agent's RSS and CPU time, and the robots' summed sim time."""
+    """Every half second: each agent's memory and CPU time, and the robots' summed sim time."""
 
     def __init__(self, out: Path, robots: int) -> None:
         super().__init__(daemon=True)
         self.out, self.robots = out, robots
-        self.rss: dict[int, float] = {}
+        self.pss: dict[int, float] = {}
         self.cpu: dict[int, float] = {}
         self.progress: list[tuple[float, float]] = []  # (wall, summed sim time) once all saved
         self.cpu_start: dict[int, float] = {}            # CPU times when all had saved
@@ -68,7 +73,7 @@ class Sampler(threading.Thread):
             for pid in pids:
                 stats = process_stats(pid)
                 if stats is not None:
-                    self.rss[pid] = max(self.rss.get(pid, 0.0), stats[0])
+                    self.pss[pid] = max(self.pss.get(pid, 0.0), stats[0])
                     self.cpu[pid] = stats[1]
             sims = self._sim_times()
             if len(sims) == self.robots:
@@ -111,7 +116,7 @@ def measure(n: int, args: argparse.Namespace, folder: Path) -> dict[str, float]:
     return {
         "n": n,
         "rate": rate,
-        "rss": sum(sampler.rss.values()) / max(len(sampler.rss), 1),
+        "pss": sum(sampler.pss.values()) / max(len(sampler.pss), 1),
         "messages": sum(r["network"].get("received", 0) / max(r["sim_time"], 1e-9)
                         for r in records) / n,
         "sim_per_cpu": (max(s1, ended) - s0) / max(steady_cpu, 1e-9),
@@ -141,13 +146,13 @@ def main() -> None:
           f"{os.cpu_count()} cores")
     cpu_base = (rows[0]["sim_per_cpu"] if rows[0]["n"] == 1 and rows[0]["sim_per_cpu"] > 0
                 else float("nan"))  # a run too short for two samples of its steady part
-    print("| N | robot-sim-s per wall s | vs N=1 | sim-s per agent CPU-s | vs N=1 | RSS per agent "
-          "(MB) | messages per robot per sim-s | exchange % of agent CPU (send / receive / "
-          "callbacks) | load average |")
+    print("| N | robot-sim-s per wall s | vs N=1 | sim-s per agent CPU-s | vs N=1 | memory per "
+          "agent (PSS, MB) | messages per robot per sim-s | exchange % of agent CPU (send / "
+          "receive / callbacks) | load average |")
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['n']} | {r['rate']:.1f} | {r['rate'] / base:.2f} | "
-              f"{r['sim_per_cpu']:.1f} | {r['sim_per_cpu'] / cpu_base:.2f} | {r['rss']:.0f} | "
+              f"{r['sim_per_cpu']:.1f} | {r['sim_per_cpu'] / cpu_base:.2f} | {r['pss']:.0f} | "
               f"{r['messages']:.0f} | {r['exchange_cpu']:.1f} ({r['send_cpu']:.1f} / "
               f"{r['receive_cpu']:.1f} / {r['callbacks_cpu']:.1f}) | {r['load']:.1f} |")
     print("targets: at N = 32 the rate >= 0.8 of N = 1's; exchange <= 10% of an agent's time")

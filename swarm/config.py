@@ -156,7 +156,7 @@ class AgentConfig(_Section):
     trust_proof: int = 20              # samples of an origin's checked before it is trusted
     trust_threshold: float = 0.6       # share of them that must agree with what it measured
     trust_radius: float = 0.15         # how near a look one measured a sample must lie to count
-    lag_bound: float = 1.0             # never run more sim seconds ahead of the slowest live peer
+    lag_bound: float = 2.0             # never run more sim seconds ahead of the slowest live peer
     checkpoint_period: float = 5.0     # sim seconds between a robot's checkpoints (--resume)
     telemetry_period: float = 0.5      # sim seconds between rerun logs
     planner: str = "astar"             # how paths are planned (swarm.agent.planner.PLANNERS)
@@ -169,8 +169,11 @@ class AgentConfig(_Section):
     switch_gain: float = 0.2           # a changed belief swaps the path only for one this cheaper
     off_path: float = 1.5              # metres off the planned path that force a replan
     surprise_period: float = 0.5       # sim s between belief refreshes forced by surprises
-    # keeping in step with peers
-    clock_period: float = 0.5          # sim seconds between clock ticks sent to peers
+    # keeping in step with peers (docs/wire.md, Lockstep): a bundle is a tick too, so with
+    # clock_period = share_period a robot that shares sends no clock message at all
+    clock_period: float = 2.0          # sim seconds between clock ticks sent to peers
+    pose_period: float = 0.0           # sim s between poses sent to peers (0: none; no robot
+    #                                    acts on them, they are for watchers outside the swarm)
     startup_wait: float = 60.0         # wall seconds to wait for the expected peers to appear
     peer_grace: float = 10.0           # wall seconds a peer's clock may stand still holding it
     # the radio between robots (swarm.agent.radio)
@@ -203,6 +206,9 @@ class AgentConfig(_Section):
         if self.clock_period > self.lag_bound:
             raise ConfigError(f"agent.clock_period: must be at most agent.lag_bound "
                               f"({self.lag_bound:g}), got {self.clock_period:g}")
+        if not (math.isfinite(self.pose_period) and self.pose_period >= 0):
+            raise ConfigError(f"agent.pose_period: must be 0 (none) or a positive number, "
+                              f"got {self.pose_period!r}")
         if not (math.isfinite(self.pace) and self.pace >= 0):
             raise ConfigError(f"agent.pace: must be 0 (unpaced) or a positive number, "
                               f"got {self.pace!r}")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import pytest
 
 from swarm import attack
+from swarm.config import AgentConfig
 from swarm.exchange.rogue import STRANGER
 
 TIME_LIMIT = 80.0
@@ -56,7 +57,8 @@ def test_a_rogue_peer_costs_the_honest_robots_nothing(tmp_path, map_name):
         assert STRANGER not in peers and peers["rogue"]["joined"] == []
         for peer, seen in honest["peers"].items():
             assert (peers[peer]["joined"], peers[peer]["left"]) == (seen["joined"], seen["left"])
-        assert attacked["max_lag"] <= 1.0 + 0.05 and attacked["determinism"]["kept"]
+        assert attacked["max_lag"] <= AgentConfig().lag_bound + 0.05
+        assert attacked["determinism"]["kept"]
 
 
 @pytest.mark.timeout(400)

@@ -86,7 +86,7 @@ def test_three_robots_exchange_trees_within_the_lag_bound_and_record(tmp_path, l
         assert record["status"] in ("finished", "time_limit"), record["status"]
         assert record["trees_sent"] > 0
         assert record["trees_adopted"] > 0, f"robot{robot} adopted nothing"
-        assert record["max_lag"] <= 1.0 + 1e-9
+        assert record["max_lag"] <= AgentConfig().lag_bound + 1e-9
         assert record["network"]["decoded"] > 0
     assert "| robot | status |" in out and "recording saved" in out
     printed = subprocess.run([str(Path(sys.executable).with_name("rerun")), "rrd", "print",

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from swarm import attack
+from swarm.config import AgentConfig
 from swarm.exchange.rogue import ROGUE
 from swarm.launch import launch
 
@@ -43,7 +44,7 @@ def test_a_member_that_stops_ticking_is_released_and_the_others_run_to_the_end(t
         silent = [e for e in _released(r) if e["peer"] == ROGUE]
         assert "stood" in silent[-1]["why"], silent
         assert frozen - 1.0 <= silent[-1]["t"] <= frozen + 2.5, silent
-        assert r["max_lag"] <= 1.0 + 1e-6
+        assert r["max_lag"] <= AgentConfig().lag_bound + 1e-6
 
 
 def _read(path: Path) -> dict:

@@ -31,7 +31,7 @@ class Gossip(Protocol):
     def publish_trees(self, offers: list[dict[str, Any]], sim_time: float,
                       at: tuple[float, float] | None = None) -> None:
         """Send this agent's fittest trees, from where it is (``at``), to every peer (kept for
-        late joiners' queries)."""
+        late joiners' queries). The bundle tells them ``sim_time`` as a clock tick would."""
 
     def take_trees(self) -> list[dict[str, Any]]:
         """Tree offers decoded and validated since the last call, oldest first."""
@@ -131,14 +131,21 @@ class Lockstep:
         ahead = t + step - self.lag_bound - EPSILON
         self._wait_until(lambda clock: clock >= ahead, t)
 
-    def meet(self, t: float) -> None:
-        """A share instant: tell the peers it is at ``t`` and wait until every one held is."""
-        self._tick(t)
+    def meet(self, t: float, told: bool = False) -> None:
+        """A share instant: tell the peers it is at ``t`` (unless ``told``: the bundle it just
+        sent at ``t`` said so) and wait until every one held is."""
+        if told:
+            self._next_tick_after(t)
+        else:
+            self._tick(t)
         self._wait_until(lambda clock: clock >= t - EPSILON, t)
 
     def _tick(self, t: float) -> None:
         """Publish the clock, and set the next tick on the ``clock_period`` grid after ``t``."""
         self.gossip.publish_clock(t)
+        self._next_tick_after(t)
+
+    def _next_tick_after(self, t: float) -> None:
         while self._next_tick <= t:
             self._next_tick += self.clock_period
 

@@ -172,10 +172,7 @@ class Agent:
         self._every = {name: Every(period) for name, period in (
             ("share", cfg.share_period), ("replan", cfg.replan_period),
             ("telemetry", cfg.telemetry_period), ("checkpoint", cfg.checkpoint_period),
-            ("progress", cfg.progress_period),
-            # its pose to its peers once a share period: every peer checks the signature of
-            # each, and no agent acts on them (they are for watchers)
-            ("pose", cfg.share_period))}
+            ("progress", cfg.progress_period), ("pose", cfg.pose_period))}
         self._every["surprise"] = Every(cfg.surprise_period, after_use=True)
         self._every["forest_log"] = Every(cfg.forest_log_period, after_use=True)
 
@@ -448,9 +445,7 @@ class Agent:
         self._share_xy[_ms(t)] = self._xy
         oldest = _ms(t - SHARE_XY_KEPT * self.cfg.share_period)
         self._share_xy = {ms: xy for ms, xy in self._share_xy.items() if ms >= oldest}
-        if self.learns:
-            self._publish(t)
-        self.lockstep.meet(t)
+        self.lockstep.meet(t, told=self.learns and self._publish(t))
         if self._resumed and "peers_ahead" not in self.record.resumed[-1]:
             clocks = sorted(self.gossip.peer_clocks().items())
             self.record.resumed[-1]["peers_ahead"] = {p: round(c - t, 3) for p, c in clocks}
@@ -469,9 +464,10 @@ class Agent:
         self.record.trees_culled = max(0, self.record.trees_adopted - alive_foreign)
         self.record.network = self.gossip.counters()
 
-    def _publish(self, t: float) -> None:
+    def _publish(self, t: float) -> bool:
+        """Send its fittest trees, if it has any; whether it sent a bundle."""
         if self.forest.n_seen == 0:
-            return
+            return False
         # its own fittest trees: a peer's trees reached every peer from that peer already, and
         # sending them on again would only flood the others with variants of the same knowledge
         offers = [{"tree": m.tree.to_dict(), "fitness": float(m.fitness), "origin": self.id,
@@ -480,6 +476,7 @@ class Agent:
         if offers:
             self.gossip.publish_trees(offers, t, at=self._xy)
             self.record.trees_sent += len(offers)
+        return bool(offers)
 
     def _hears(self, offer: dict[str, Any]) -> bool:
         """Whether the radio heard the bundle of ``offer``: by where this robot was when it was
@@ -646,7 +643,8 @@ class Agent:
         self.telemetry.pose(obs.time, obs.x, obs.y, obs.yaw)
         self.telemetry.learning(obs.time, self.record.accuracy[-1][1], self.record.samples,
                                 self.record.trees_adopted)
-        if self.gossip is not None and self._every["pose"].due(obs.time):
+        if self.gossip is not None and self.cfg.pose_period > 0 and self._every["pose"].due(
+                obs.time):
             self.gossip.publish_pose(obs.time, obs.x, obs.y, obs.yaw)
         if not (self.learns and self.recording) or not self._every["forest_log"].due(obs.time):
             return

@@ -11,7 +11,9 @@ Per agent ``A`` of swarm ``S`` (see :mod:`swarm.exchange.keys`):
   appears the mesh repeats its own clock, so that the newcomer hears a signed message at once;
 - names in each clock tick the sim time of its own latest tree bundle, and counts a peer's tick
   only once it holds the bundle that tick names: a peer's clock past a share instant then means
-  its bundle of that instant is here, whatever overtook what on the way;
+  its bundle of that instant is here, whatever overtook what on the way; a bundle is a tick of
+  its own sim time too (a sender need not tick at the instant it shares): one that is ahead of
+  the clock counted moves it;
 - answers queries on ``swarm/S/best/A`` with its last bundle, and queries ``swarm/S/best/*`` at
   start and ``swarm/S/best/P`` whenever a peer P joins, so that a late joiner catches up at once.
 
@@ -20,9 +22,9 @@ Every message is signed by its sender (:mod:`swarm.exchange.credentials`) over t
 for the id the key names, and rate, and queue raw bytes (:class:`Inbox`); decoding, the replay
 check (:class:`Freshness`) and all state changes happen in the caller's thread, whenever a public
 method is called. Tree bundles wait
-undecoded (at most ``tree_queue`` of them, drop-oldest) until :meth:`Mesh.take_trees`, so that
-polling ``peers()`` or ``peer_clocks()`` never pays for decoding trees. ``Mesh``
-satisfies ``swarm.agent.gossip.Gossip``.
+undecoded (at most ``tree_queue`` of them, drop-oldest) until :meth:`Mesh.take_trees` or
+:meth:`Mesh.peer_clocks` (a bundle carries its sender's clock), so that polling ``peers()``
+never pays for decoding trees. ``Mesh`` satisfies ``swarm.agent.gossip.Gossip``.
 
 >>> from swarm.exchange.config import MeshConfig
 >>> from swarm.exchange.credentials import generate
@@ -334,12 +336,16 @@ class Mesh:
         self._inbox.count("decoded")
 
     def _hold(self, sender: str, sim_time: float) -> None:
-        """A bundle of ``sender`` at ``sim_time`` is decoded: a tick that waited for it counts."""
+        """A bundle of ``sender`` at ``sim_time`` is decoded: a tick that waited for it counts,
+        and the bundle is a tick of its own (one behind the clock counted, a catch-up reply say,
+        moves nothing)."""
         self._held[sender] = max(sim_time, self._held.get(sender, sim_time))
         waiting = self._unheld.get(sender)
         if waiting is not None and waiting[1] <= self._held[sender]:
             self._unheld.pop(sender, None)
             self._clocks[sender] = waiting[0]
+        if sim_time > self._clocks.get(sender, -math.inf):
+            self._clocks[sender] = sim_time
 
     def _tick(self, sender: str, sim_time: float, bundle: float | None) -> None:
         """A clock tick counts once the bundle it names is held; until then the newest waits."""
@@ -408,10 +414,9 @@ class Mesh:
 
     def peer_clocks(self) -> dict[str, float]:
         """Last sim time heard from each live peer (a tick that names a bundle not yet here
-        does not count yet: the bundles set aside are decoded to see)."""
+        does not count yet; the bundles set aside are decoded, since each is a tick)."""
         self._pump()
-        if self._unheld:
-            self._decode_bundles()
+        self._decode_bundles()
         with self._lock:
             return {p: t for p, t in self._clocks.items() if p in self._members}
 

@@ -239,3 +239,27 @@ def test_a_clock_counts_only_once_the_bundle_it_names_is_here():
         while a.peer_clocks().get("b") != 4.5 and time.monotonic() < deadline:
             time.sleep(0.01)
         assert a.peer_clocks() == {"b": 4.5}
+
+
+def test_a_bundle_is_a_tick_of_its_own_time_and_an_older_one_moves_no_clock():
+    plan = local_endpoints(2)
+    configs = [MeshConfig(swarm_id="bundletick", agent_id=i, listen=[p.listen],
+                          connect=p.connect) for i, p in zip("ab", plan, strict=True)]
+    roster, keys = generate("ab")
+    with Mesh(configs[0], keys["a"], roster) as a, Mesh(configs[1], keys["b"], roster) as b:
+        deadline = time.monotonic() + 10
+        b.publish_clock(0.0)  # its first signed word makes it a member
+        while [a.peers(), b.peers()] != [{"b"}, {"a"}] and time.monotonic() < deadline:
+            time.sleep(0.01)
+        offers = random_offers(np.random.default_rng(0), n_trees=1, n_nodes=5, origin="b")
+        b.publish_trees(offers, 2.0)  # no clock after it: the bundle says b is at 2.0
+        while a.peer_clocks().get("b") != 2.0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert a.peer_clocks() == {"b": 2.0} and a.take_trees() != []
+        b.publish_clock(6.0)
+        b.publish_trees(offers, 4.0)  # after its clock of 6.0: b is at 6.0 still
+        taken: list = []
+        while not taken and time.monotonic() < deadline:
+            taken = a.take_trees()
+            time.sleep(0.01)
+        assert [o["sim_time"] for o in taken] == [4.0] and a.peer_clocks() == {"b": 6.0}
