@@ -100,6 +100,32 @@ def slots(st, R, n):
 
 # --------------------------------------------------------------------------------- walking
 @jit
+def leaves(feature, threshold, left, right, X):
+    """The leaf each row of ``X`` (float64) reaches in one tree's node arrays; NaN goes right."""
+    out = np.zeros(X.shape[0], dtype=np.int64)
+    for r in range(X.shape[0]):
+        node = 0
+        f = feature[0]
+        while f >= 0:
+            if X[r, f] <= threshold[node]:
+                node = left[node]
+            else:
+                node = right[node]
+            f = feature[node]
+        out[r] = node
+    return out
+
+
+@jit
+def depths(feature, left, right, depth):
+    """Fill ``depth`` of a tree whose parents come before their children."""
+    for i in range(feature.shape[0]):
+        if feature[i] >= 0:
+            depth[left[i]] = depth[i] + 1
+            depth[right[i]] = depth[i] + 1
+
+
+@jit
 def walk(nodes, thr, tcols, i, x):
     """The local leaf row ``x`` (global columns) reaches in tree ``i``; NaN goes right."""
     node = 0

@@ -24,6 +24,7 @@ import numpy as np
 
 from swarm.agent.builder import TreeBuilder
 from swarm.agent.inputs import check_label, check_matrix, encode_labels
+from swarm.agent.kernels import depths, leaves
 
 __all__ = ["Tree", "TreeFormatError"]
 
@@ -268,19 +269,8 @@ class Tree:
     # ------------------------------------------------------------- prediction
     def apply(self, X: np.ndarray) -> np.ndarray:
         """Index of the leaf each row of ``X`` (already checked, float64) reaches."""
-        node = np.zeros(X.shape[0], dtype=np.int64)
-        rows = np.arange(X.shape[0])
-        active = rows
-        while active.size:
-            nd = node[active]
-            f = self._feature[nd]
-            internal = f >= 0
-            active, nd, f = active[internal], nd[internal], f[internal]
-            if not active.size:
-                break
-            go_left = X[active, f] <= self._threshold[nd]
-            node[active] = np.where(go_left, self._left[nd], self._right[nd])
-        return node
+        return leaves(self._feature, self._threshold, self._left, self._right,
+                      np.ascontiguousarray(X, dtype=np.float64))
 
     def predict_proba(self, X: Any) -> np.ndarray:
         """Class probabilities ``(n, len(classes))`` from the counts of the leaf each row reaches.
@@ -436,9 +426,7 @@ class Tree:
         tree._left[:] = left
         tree._right[:] = right
         tree._counts[:] = counts
-        for i in range(n):  # parents come before children
-            if not leaf[i]:
-                tree._depth[left[i]] = tree._depth[right[i]] = tree._depth[i] + 1
+        depths(tree._feature, tree._left, tree._right, tree._depth)  # parents before children
         tree._n = tree._n_live = n
         return tree
 
