@@ -16,8 +16,10 @@ import time as wallclock
 from collections.abc import Callable
 from typing import Any, Protocol
 
-RETICK_WALL = 1.0  # wall seconds between repeats of its clock while it waits (a safety net:
-#                    the mesh answers a newcomer's token with its clock at once)
+RETICK_WALL = 1.0  # wall seconds before its first repeat of its clock while it waits (a safety
+#                    net: the mesh answers a newcomer's token with its clock at once); each
+#                    later repeat of the same wait comes twice as long after, at most
+RETICK_MAX = 8.0  # wall seconds apart (at 64 robots, repeats once a second were most messages)
 LOOK_WALL = 0.01  # at most this many wall seconds between looks at the peers while it waits
 #                   with no message arriving (a peer's token going wakes no one)
 EPSILON = 1e-6  # sim seconds: sums of control periods that should meet differ in their last bits
@@ -153,9 +155,11 @@ class Lockstep:
         """Block until every peer held to has a clock that is ``ready``; a peer that leaves
         or is released stops counting, and a member not heard yet holds it back (as 0).
 
-        While waiting it repeats its own clock (``t``): a peer that joined or came back since the
-        last tick would otherwise never hear it, and each would wait for the other."""
-        next_tick = wallclock.monotonic() + RETICK_WALL
+        While waiting it repeats its own clock (``t``), after ``RETICK_WALL`` and then backing
+        off: a peer that joined or came back since the last tick would otherwise never hear it,
+        and each would wait for the other."""
+        retick = RETICK_WALL
+        next_tick = wallclock.monotonic() + retick
         while True:
             clocks = self.gossip.peer_clocks()
             members = self.gossip.peers()
@@ -177,7 +181,8 @@ class Lockstep:
                                            f"{grace:g} wall s")
             if now >= next_tick:
                 self.gossip.publish_clock(t)
-                next_tick = now + RETICK_WALL
+                retick = min(2 * retick, RETICK_MAX)
+                next_tick = now + retick
             # woken by a message, not a poll (32 robots that slept 0.5 ms a look starved
             # each other of CPU)
             self.gossip.wait(LOOK_WALL)
