@@ -445,7 +445,8 @@ class Agent:
         self._share_xy[_ms(t)] = self._xy
         oldest = _ms(t - SHARE_XY_KEPT * self.cfg.share_period)
         self._share_xy = {ms: xy for ms, xy in self._share_xy.items() if ms >= oldest}
-        self.lockstep.meet(t, told=self.learns and self._publish(t))
+        sent = self.learns and self._publish(t)
+        self.lockstep.meet(t, told=sent)  # a bundle sent is the tick of this instant
         if self._resumed and "peers_ahead" not in self.record.resumed[-1]:
             clocks = sorted(self.gossip.peer_clocks().items())
             self.record.resumed[-1]["peers_ahead"] = {p: round(c - t, 3) for p, c in clocks}
