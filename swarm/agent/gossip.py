@@ -5,7 +5,9 @@ Trees cross as plain data: a *tree offer* is a dict
 the tree's samples ``{"x": (n, features) float32 looks, "y": (n,) indices into the tree's
 classes}`` or None; received offers also
 carry ``"sender"`` (the agent id they came from), ``"sim_time"`` (the sender's sim time when it
-published them) and ``"at"`` (the sender's ``(x, y)`` then, or None).
+published them), ``"at"`` (the sender's ``(x, y)`` then, or None) and ``"key"`` (the identity of
+the tree's structure, computed by the receiver); one whose key the agent named in
+:meth:`Gossip.skip_trees` may come with ``"tree"`` and ``"samples"`` None.
 ``swarm.exchange.mesh.Mesh`` satisfies this protocol. :class:`Lockstep` keeps a robot's sim time
 in step with its peers over it.
 """
@@ -13,7 +15,7 @@ in step with its peers over it.
 from __future__ import annotations
 
 import time as wallclock
-from collections.abc import Callable
+from collections.abc import Callable, Container
 from typing import Any, Protocol
 
 RETICK_WALL = 1.0  # wall seconds before its first repeat of its clock while it waits (a safety
@@ -37,6 +39,10 @@ class Gossip(Protocol):
 
     def take_trees(self) -> list[dict[str, Any]]:
         """Tree offers decoded and validated since the last call, oldest first."""
+
+    def skip_trees(self, keys: Container[str]) -> None:
+        """Trees whose keys are in ``keys`` (a container the agent keeps adding to) need not be
+        decoded: the agent has judged them already."""
 
     def publish_clock(self, sim_time: float) -> None:
         """Tell peers how far this agent's simulation has run."""

@@ -8,7 +8,6 @@ and by a barrier at every share instant, so that results depend on seeds, not ma
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import signal
@@ -158,6 +157,8 @@ class Agent:
         self.record.radio = {"comm_range": cfg.comm_range if math.isfinite(cfg.comm_range)
                              else None, "message_loss": cfg.message_loss,
                              **dict.fromkeys(VERDICTS, 0)}
+        if self.gossip is not None:
+            self.gossip.skip_trees(self._seen_trees)
         self.lockstep = None if self.gossip is None else Lockstep(
             self.gossip, cfg.lag_bound, cfg.clock_period, cfg.peer_grace,
             startup_grace=cfg.startup_wait, on_change=self._membership_changed,
@@ -502,7 +503,7 @@ class Agent:
         if not self.learns or offer.get("origin") == self.id:
             return
         try:
-            key = _tree_key(offer["tree"])
+            key = str(offer["key"])
             if key in self._seen_trees:    # judged already (a peer sends its fittest each share)
                 return
             tree = Tree.from_dict(offer["tree"])
@@ -606,7 +607,8 @@ class Agent:
         self._recovery.load_state(state["recovery"])
         self._labeler.load_state(state["labeler"])
         sharing = state["sharing"]
-        self._seen_trees = set(sharing["seen_trees"])
+        self._seen_trees.clear()  # the same set: the gossip reads it
+        self._seen_trees.update(sharing["seen_trees"])
         self._quota.load_state(sharing["quota"])
         self._trust.load_state(sharing.get("trust", {}))
         self._pending = list(sharing["pending"])
@@ -688,12 +690,3 @@ def robot_seeds(seed: int, robot: int) -> tuple[int, int]:
 def _ms(t: float) -> int:
     """A sim time as whole milliseconds: share instants as dict keys."""
     return round(t * 1000)
-
-
-def _tree_key(tree: dict[str, Any]) -> str:
-    """Identity of a tree's structure: the same splits are the same knowledge."""
-    digest = hashlib.blake2b(digest_size=16)
-    digest.update(np.asarray(tree["feature"]).tobytes())
-    digest.update(np.asarray(tree["threshold"]).tobytes())
-    digest.update(repr(tree["features"]).encode())
-    return digest.hexdigest()

@@ -35,10 +35,11 @@ swarm.exchange.codec.DecodeError: [version] unsupported wire version 1
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import math
 import operator
-from collections.abc import Callable
+from collections.abc import Callable, Container
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -297,17 +298,21 @@ def _refuse_ext(code: int, data: bytes) -> Any:
     raise DecodeError("malformed", f"msgpack extension type {code} is not allowed")
 
 
-def decode(data: bytes | bytearray | memoryview) -> Message:
-    """Decode and validate one message; raises :class:`DecodeError` and nothing else."""
+def decode(data: bytes | bytearray | memoryview, known: Container[str] = ()) -> Message:
+    """Decode and validate one message; raises :class:`DecodeError` and nothing else.
+
+    ``known``: keys (:func:`tree_key`) of trees the receiver has judged already. A bundle whose
+    trees are all known is read only as far as the keys need (header, per-tree columns, node
+    features and thresholds): its offers come with "tree" and "samples" None."""
     try:
-        return _decode(data)
+        return _decode(data, known)
     except DecodeError:
         raise
     except Exception as exc:  # anything msgpack or numpy raises on hostile bytes
         raise DecodeError("malformed", f"{type(exc).__name__}: {exc}") from None
 
 
-def _decode(data: bytes | bytearray | memoryview) -> Message:
+def _decode(data: bytes | bytearray | memoryview, known: Container[str]) -> Message:
     if not isinstance(data, bytes | bytearray | memoryview):
         raise DecodeError("malformed", f"expected bytes, got {type(data).__name__}")
     size = len(data)
@@ -346,7 +351,7 @@ def _decode(data: bytes | bytearray | memoryview) -> Message:
     seq = _integer(message, "seq", 0, MAX_SEQ)
     sim_time = _number(message, "t")
     if kind == "trees":
-        return Message(kind, sender, seq, sim_time, offers=read_bundle(message, sender),
+        return Message(kind, sender, seq, sim_time, offers=read_bundle(message, sender, known),
                        at=_position(message))
     if kind == "pose":
         pose = (_number(message, "x"), _number(message, "y"), _number(message, "yaw"))
@@ -387,32 +392,50 @@ def _position(message: dict[str, Any]) -> tuple[float, float] | None:
     return _number({"x": at[0]}, "x"), _number({"y": at[1]}, "y")
 
 
-def read_bundle(message: dict[str, Any], sender: str) -> list[dict[str, Any]]:
+def tree_key(feature: bytes, threshold: bytes, features: list[str]) -> str:
+    """Identity of a tree's structure, from its node features (``<i4``) and thresholds (``<f8``)
+    as they travel, and its feature names: the same splits are the same knowledge."""
+    digest = hashlib.blake2b(digest_size=16)
+    digest.update(feature)
+    digest.update(threshold)
+    digest.update(repr(features).encode())
+    return digest.hexdigest()
+
+
+def read_bundle(
+    message: dict[str, Any], sender: str, known: Container[str] = ()
+) -> list[dict[str, Any]]:
     """Validate the tree fields of an unpacked bundle; return its offers ``{"tree", "fitness",
-    "origin", "age", "samples", "sender"}``, their arrays views of one writable buffer per
-    bundle ("samples": None, or ``{"x": (n, features) float32, "y": (n,) uint8}``)."""
+    "origin", "age", "samples", "sender", "key"}``, their arrays views of one writable buffer
+    per bundle ("samples": None, or ``{"x": (n, features) float32, "y": (n,) uint8}``). If
+    every tree's key is in ``known``, nothing more is read: "tree" and "samples" are None."""
     nodes, widths, n_features, rows = _read_columns(message)
+    feature_sets, class_sets = message["feature_sets"], message["class_sets"]
+    names = [feature_sets[i] for i in message["feature_set"]]
+    keys = _tree_keys(message, nodes, names)
+    columns = [message[name] for name in ("fitness", "origin", "age")]
+    offers = [{"tree": None, "fitness": float(fitness), "origin": origin, "age": age,
+               "samples": None, "sender": sender, "key": key}
+              for key, fitness, origin, age in zip(keys, *columns, strict=True)]
+    if all(key in known for key in keys):
+        return offers
     ints, floats, x, y = _read_arrays(message, nodes, widths, n_features, rows)
     _check_forest(ints, floats, nodes, n_features)
     _check_samples(x, y, widths, rows)
     feature, left, right = ints
     n_nodes = feature.shape[0]
     threshold, counts = floats[:n_nodes], floats[n_nodes:]
-    feature_sets, class_sets = message["feature_sets"], message["class_sets"]
-    offers = []
     node = cell = row = value = 0
-    for n, width, m, r, fitness, origin, age, names, labels in zip(
-        nodes, widths, n_features, rows,
-        *(message[name] for name in TREE_COLUMNS[1:-1]),  # fitness .. class_set
-        strict=True,
-    ):  # fmt: skip
+    for offer, n, width, m, r, features, labels in zip(
+        offers, nodes, widths, n_features, rows, names, message["class_set"], strict=True
+    ):
         end, cells = node + n, cell + n * width
-        samples = None
         if r >= 0:
-            samples = {"x": x[value : value + r * m].reshape(r, m), "y": y[row : row + r]}
+            offer["samples"] = {"x": x[value : value + r * m].reshape(r, m),
+                                "y": y[row : row + r]}
             row, value = row + r, value + r * m
-        tree = {
-            "features": list(feature_sets[names]),
+        offer["tree"] = {
+            "features": list(features),
             "classes": list(class_sets[labels]),
             "feature": feature[node:end],
             "threshold": threshold[node:end],
@@ -420,18 +443,29 @@ def read_bundle(message: dict[str, Any], sender: str) -> list[dict[str, Any]]:
             "right": right[node:end],
             "counts": counts[cell:cells].reshape(n, width),
         }
-        offers.append(
-            {
-                "tree": tree,
-                "fitness": float(fitness),
-                "origin": origin,
-                "age": age,
-                "samples": samples,
-                "sender": sender,
-            }
-        )
         node, cell = end, cells
     return offers
+
+
+def _tree_keys(message: dict[str, Any], nodes: list[int], names: list[list[str]]) -> list[str]:
+    """Each tree's :func:`tree_key`, from slices of the bundle's feature and threshold bytes."""
+    n_nodes = sum(nodes)
+    binaries = []
+    for name in ("feature", "threshold"):
+        data, size = message.get(name), int(_ARRAYS[name][-1])
+        if type(data) is not bytes:
+            raise DecodeError("malformed", f"'{name}' must be a binary")
+        if len(data) != n_nodes * size:
+            raise DecodeError("invalid", f"'{name}' must hold exactly {n_nodes} {_ARRAYS[name]}")
+        binaries.append((data, size))
+    (feature, fsize), (threshold, tsize) = binaries
+    keys, start = [], 0
+    for n, features in zip(nodes, names, strict=True):
+        end = start + n
+        keys.append(tree_key(feature[start * fsize : end * fsize],
+                             threshold[start * tsize : end * tsize], features))
+        start = end
+    return keys
 
 
 _NUMBER = {int, float}

@@ -44,6 +44,7 @@ import math
 import threading
 import time
 from collections import Counter, deque
+from collections.abc import Container
 from typing import Any
 
 import zenoh
@@ -125,6 +126,7 @@ class Mesh:
         self._poses: dict[str, tuple[float, float, float, float]] = {}
         self._bundles: deque[tuple[str, str, bytes]] = deque()  # raw, decoded in take_trees
         self._offers: list[dict[str, Any]] = []
+        self._known: Container[str] = frozenset()  # keys of trees the agent has judged
         self._warned: set[tuple[str, str]] = set()
         self._closed = False
         self._busy = dict.fromkeys(BUSY, 0.0)
@@ -285,7 +287,7 @@ class Mesh:
         """Decode, check against the key it came on and against replays, and apply one message
         (its signature was checked when it arrived)."""
         try:
-            message = codec.decode(data)
+            message = codec.decode(data, self._known)
         except DecodeError as exc:
             self._drop(sender, exc.reason, exc.text)
             return
@@ -398,11 +400,17 @@ class Mesh:
 
     def take_trees(self) -> list[dict[str, Any]]:
         """Offers received since the last call, oldest first; each has ``sender``, ``sim_time``
-        (the sender's sim time when it published the bundle) and ``at`` (where it was, or None)."""
+        (the sender's sim time when it published the bundle), ``at`` (where it was, or None)
+        and ``key`` (:func:`codec.tree_key`)."""
         self._pump()
         self._decode_bundles()
         offers, self._offers = self._offers, []
         return offers
+
+    def skip_trees(self, keys: Container[str]) -> None:
+        """Trees with these keys need not be decoded: a bundle of only such trees comes as
+        offers whose "tree" and "samples" are None (``keys`` is read as it changes)."""
+        self._known = keys
 
     @_timed("send")
     def publish_clock(self, sim_time: float) -> None:

@@ -97,6 +97,36 @@ def test_tree_bundle_round_trip_keeps_arrays_types_and_metadata():
     assert got["samples"]["x"].shape == (7, 8) and offers[2]["samples"]["x"].shape == (0, 8)
 
 
+def test_a_trees_key_names_its_splits_and_nothing_else():
+    a = random_tree(RNG, 21)
+    recounted = {**a, "counts": a["counts"] * 2 + 1}  # other leaf counts, the same splits
+    moved = {**a, "threshold": a["threshold"] + 0.5}
+    renamed = {**a, "features": [name + "'" for name in a["features"]]}
+    offers = [offer(a, samples=random_samples(RNG, a, 6)), offer(recounted), offer(moved),
+              offer(renamed)]
+    keys = [o["key"] for o in decode(codec.encode_trees("r1", 0, 0.0, offers)).offers]
+    assert keys[0] == keys[1] and len({keys[0], keys[2], keys[3]}) == 3
+    again = decode(codec.encode_trees("r2", 9, 4.0, [offer(moved), {**offer(a), "age": 7}]))
+    assert [o["key"] for o in again.offers] == [keys[2], keys[0]]  # wherever it travels
+
+
+def test_a_bundle_of_known_trees_is_read_only_as_far_as_their_keys():
+    message = raw_bundle(random_tree(RNG, 21), random_tree(RNG, 9))
+    keys = [o["key"] for o in decode(pack(message)).offers]
+    set_array(message, "left", np.zeros(30))  # no longer trees
+    assert reason_of(pack(message)) == "invalid"
+    got = decode(pack(message), known=set(keys))
+    assert got.kind == "trees" and [o["key"] for o in got.offers] == keys
+    assert all(o["tree"] is None and o["samples"] is None for o in got.offers)
+    assert [(o["fitness"], o["origin"], o["age"], o["sender"]) for o in got.offers] == [
+        (0.5, "r0", 3, "r0")] * 2
+    with pytest.raises(DecodeError, match="child"):  # one tree not known: all are checked
+        decode(pack(message), known={keys[0]})
+    message["threshold"] = message["threshold"][:-8]  # what the keys are read from is checked
+    with pytest.raises(DecodeError, match="threshold"):
+        decode(pack(message), known=set(keys))
+
+
 def test_samples_of_trees_with_different_features_and_classes():
     a, b = random_tree(RNG, 7, n_features=3, n_classes=2), random_tree(RNG, 9, n_classes=5)
     offers = [

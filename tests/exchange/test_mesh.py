@@ -241,6 +241,34 @@ def test_a_clock_counts_only_once_the_bundle_it_names_is_here():
         assert a.peer_clocks() == {"b": 4.5}
 
 
+def test_trees_the_receiver_names_as_judged_come_undecoded_and_still_tick():
+    plan = local_endpoints(2)
+    configs = [MeshConfig(swarm_id="judged", agent_id=i, listen=[p.listen],
+                          connect=p.connect) for i, p in zip("ab", plan, strict=True)]
+    roster, keys = generate("ab")
+    with Mesh(configs[0], keys["a"], roster) as a, Mesh(configs[1], keys["b"], roster) as b:
+        deadline = time.monotonic() + 10
+        b.publish_clock(0.0)
+        while [a.peers(), b.peers()] != [{"b"}, {"a"}] and time.monotonic() < deadline:
+            time.sleep(0.01)
+        judged: set[str] = set()
+        a.skip_trees(judged)  # read as it changes
+        offers = random_offers(np.random.default_rng(0), n_trees=2, n_nodes=5, origin="b",
+                                n_samples=3)
+        taken: list = []
+        for sent_at in (2.0, 4.0):
+            b.publish_trees(offers, sent_at)
+            while a.peer_clocks().get("b") != sent_at and time.monotonic() < deadline:
+                time.sleep(0.01)
+            taken.append(a.take_trees())
+            judged.update(o["key"] for o in taken[-1])
+        first, second = taken
+        assert [o["sim_time"] for o in second] == [4.0, 4.0] and a.peer_clocks() == {"b": 4.0}
+        assert [o["key"] for o in second] == [o["key"] for o in first] and len(judged) == 2
+        assert all(o["tree"] is not None and o["samples"] is not None for o in first)
+        assert all(o["tree"] is None and o["samples"] is None for o in second)
+
+
 def test_a_bundle_is_a_tick_of_its_own_time_and_an_older_one_moves_no_clock():
     plan = local_endpoints(2)
     configs = [MeshConfig(swarm_id="bundletick", agent_id=i, listen=[p.listen],
