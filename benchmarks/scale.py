@@ -2,16 +2,19 @@
 N = 1, 8, 32 by default (64 with --sizes 1,8,32,64 if memory allows).
 
     .venv/bin/python benchmarks/scale.py [--sizes 1,8,32] [--seconds 120] [--map bands]
+        [--anchor-runs 3]
 
 Per swarm size it prints:
-- rate: aggregate robot-sim-seconds per wall second in the steady part of the run (from the
-  moment every robot has saved its first record to the last record; start-up excluded), and
-  that rate against N = 1's (target at N = 32: >= 0.8). On a machine shared with other work the
-  wall-clock rate says more about the others than about the swarm, so it also prints each
-  agent's sim seconds per CPU second of its process (in the same steady part) and that against
-  N = 1's:
-  with the machine to itself, the aggregate rate is the cores times that, as long as there are
-  at least as many agents as cores;
+- rate: aggregate robot-sim-seconds per wall second in the steady part of the run, and that
+  rate against N = 1's (target at N = 32: >= 0.8): the sum over robots of each robot's sim
+  seconds from its first saved record to its last, over the wall seconds between the two
+  files' modification times (start-up excluded; a sampled wall clock would be off by up to
+  its period, half a second, in an N = 1 run of about one wall second). On a machine shared
+  with other work the wall-clock rate says more about the others than about the swarm, so it
+  also prints each agent's sim seconds per CPU second of its process (from the moment all
+  robots have saved a record) and that against N = 1's: with the machine to itself, the
+  aggregate rate is the cores times that, as long as there are at least as many agents as
+  cores;
 - memory per agent: the mean over agents of each agent process's largest proportional set
   size (MB: a page shared by k processes counts 1/k; see process_stats);
 - messages per robot per sim-second: messages a robot received (all kinds) over its sim time;
@@ -64,6 +67,7 @@ class Sampler(threading.Thread):
         self.pss: dict[int, float] = {}
         self.cpu: dict[int, float] = {}
         self.progress: list[tuple[float, float]] = []  # (wall, summed sim time) once all saved
+        self.first: dict[Path, tuple[float, float]] = {}  # robot record: (its mtime, sim time)
         self.cpu_start: dict[int, float] = {}            # CPU times when all had saved
         self.done = threading.Event()
 
@@ -90,8 +94,26 @@ class Sampler(threading.Thread):
         sims = []
         for path in self.out.glob("robot*.json"):
             with contextlib.suppress(OSError, ValueError, KeyError):
-                sims.append(float(json.loads(path.read_text())["sim_time"]))
+                saved = saved_at(path)
+                sims.append(saved[1])
+                self.first.setdefault(path, saved)
         return sims
+
+
+def saved_at(path: Path) -> tuple[float, float]:
+    """(modification time, sim time) of a robot's record."""
+    mtime = path.stat().st_mtime
+    return mtime, float(json.loads(path.read_text())["sim_time"])
+
+
+def record_rate(first: dict[Path, tuple[float, float]]) -> float:
+    """Summed over robots: sim seconds per wall second from the first record seen to the last."""
+    rates = []
+    for path, (t0, s0) in first.items():
+        t1, s1 = saved_at(path)
+        if t1 > t0:
+            rates.append((s1 - s0) / (t1 - t0))
+    return sum(rates) if len(rates) == len(first) and rates else float("nan")
 
 
 def measure(n: int, args: argparse.Namespace, folder: Path) -> dict[str, float]:
@@ -105,10 +127,9 @@ def measure(n: int, args: argparse.Namespace, folder: Path) -> dict[str, float]:
     sampler.join()
     if code != 0:
         raise SystemExit(f"the {n}-robot launch failed (exit {code}); see {out}")
-    (t0, s0), (t1, s1) = sampler.progress[0], sampler.progress[-1]
+    (_, s0), (_, s1) = sampler.progress[0], sampler.progress[-1]
     ended = sum(r["sim_time"] for r in records)
-    # the last records are the final ones: the sampler may have missed the last seconds
-    rate = (max(s1, ended) - s0) / max(t1 - t0, 1e-9) if t1 > t0 else float("nan")
+    rate = record_rate(sampler.first)
     busy = [sum(v for k, v in r["network"].items() if k.startswith("busy_")) / 1e6
             for r in records]
     cpu = sum(sampler.cpu.values()) or float("nan")
@@ -127,20 +148,34 @@ def measure(n: int, args: argparse.Namespace, folder: Path) -> dict[str, float]:
     }
 
 
+def median_run(runs: list[dict[str, float]]) -> dict[str, float]:
+    """The run of median rate (the upper one of an even count)."""
+    return sorted(runs, key=lambda r: r["rate"])[len(runs) // 2]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--sizes", default="1,8,32", help="comma-separated swarm sizes")
     p.add_argument("--seconds", type=float, default=120.0, help="sim seconds each swarm runs")
     p.add_argument("--map", default="bands")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--anchor-runs", type=int, default=3,
+                   help="runs of N = 1, the anchor of the ratios (its median is kept: a run of "
+                        "about one wall second moves with the machine's other work)")
     p.add_argument("--config", help="a TOML config for the agents (e.g. another clock_period)")
     args = p.parse_args()
     sizes = [int(v) for v in args.sizes.split(",")]
     rows = []
     with tempfile.TemporaryDirectory() as folder:
         for n in sizes:
-            rows.append(measure(n, args, Path(folder)))
-            print(f"N={n} done: {rows[-1]}", flush=True)
+            runs = []
+            for run in range(args.anchor_runs if n == 1 else 1):
+                runs.append(measure(n, args, Path(folder) / f"run{run}"))
+                print(f"N={n} done: {runs[-1]}", flush=True)
+            rows.append(median_run(runs))
+            if len(runs) > 1:
+                rates = ", ".join(f"{r['rate']:.1f}" for r in runs)
+                print(f"N=1 rates of {len(runs)} runs: {rates}; the median's row is kept")
     base = rows[0]["rate"] if rows[0]["n"] == 1 and rows[0]["rate"] > 0 else float("nan")
     print(f"\n{args.map}, exchange, {args.seconds:g} sim s, seed {args.seed}, "
           f"{os.cpu_count()} cores")
