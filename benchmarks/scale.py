@@ -2,11 +2,12 @@
 N = 1, 8, 32 by default (64 with --sizes 1,8,32,64 if memory allows).
 
     .venv/bin/python benchmarks/scale.py [--sizes 1,8,32] [--seconds 120] [--map bands]
-        [--anchor-runs 3]
 
 Per swarm size it prints:
 - rate: aggregate robot-sim-seconds per wall second in the steady part of the run, and that
-  rate against N = 1's (target at N = 32: >= 0.8): the sum over robots of each robot's sim
+  rate against N = 1's (target at N = 32: >= 0.8). N = 1 runs before the first size and after
+  each, and a size is compared with the mean of the two N = 1 runs beside it: the machine's
+  speed moves between minutes. A rate is the sum over robots of each robot's sim
   seconds from its first saved record to its last, over the wall seconds between the two
   files' modification times (start-up excluded; a sampled wall clock would be off by up to
   its period, half a second, in an N = 1 run of about one wall second). On a machine shared
@@ -148,9 +149,31 @@ def measure(n: int, args: argparse.Namespace, folder: Path) -> dict[str, float]:
     }
 
 
-def median_run(runs: list[dict[str, float]]) -> dict[str, float]:
-    """The run of median rate (the upper one of an even count)."""
-    return sorted(runs, key=lambda r: r["rate"])[len(runs) // 2]
+def bracketed(sizes: list[int], args: argparse.Namespace, folder: Path) -> list[dict]:
+    """Each size once, with an N = 1 run before the first and after each: the machine's speed
+    moves between minutes (a robot's sim-s per CPU-s went from 97 to 47 in one hour), so each
+    size is compared with the N = 1 runs on either side of it. Rows: N = 1 (the median of its
+    runs), then each size with ``base_rate`` and ``base_cpu``, the means of its two N = 1s."""
+    def run(n: int) -> dict:
+        row = measure(n, args, folder / f"run{len(done)}")
+        done.append(row)
+        print(f"N={n} done: {row}", flush=True)
+        return row
+
+    done: list[dict] = []
+    before = run(1)
+    rows, anchors = [], [before]
+    for n in (n for n in sizes if n != 1):
+        row, after = run(n), run(1)
+        row["base_rate"] = (before["rate"] + after["rate"]) / 2
+        row["base_cpu"] = (before["sim_per_cpu"] + after["sim_per_cpu"]) / 2
+        rows.append(row)
+        anchors.append(after)
+        before = after
+    anchor = sorted(anchors, key=lambda r: r["rate"])[len(anchors) // 2]
+    rates = ", ".join(f"{r['rate']:.1f}" for r in anchors)
+    print(f"N=1 rates, before and after each size: {rates}; the median's row is shown")
+    return [{**anchor, "base_rate": anchor["rate"], "base_cpu": anchor["sim_per_cpu"]}, *rows]
 
 
 def main() -> None:
@@ -159,35 +182,20 @@ def main() -> None:
     p.add_argument("--seconds", type=float, default=120.0, help="sim seconds each swarm runs")
     p.add_argument("--map", default="bands")
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--anchor-runs", type=int, default=3,
-                   help="runs of N = 1, the anchor of the ratios (its median is kept: a run of "
-                        "about one wall second moves with the machine's other work)")
     p.add_argument("--config", help="a TOML config for the agents (e.g. another clock_period)")
     args = p.parse_args()
     sizes = [int(v) for v in args.sizes.split(",")]
-    rows = []
     with tempfile.TemporaryDirectory() as folder:
-        for n in sizes:
-            runs = []
-            for run in range(args.anchor_runs if n == 1 else 1):
-                runs.append(measure(n, args, Path(folder) / f"run{run}"))
-                print(f"N={n} done: {runs[-1]}", flush=True)
-            rows.append(median_run(runs))
-            if len(runs) > 1:
-                rates = ", ".join(f"{r['rate']:.1f}" for r in runs)
-                print(f"N=1 rates of {len(runs)} runs: {rates}; the median's row is kept")
-    base = rows[0]["rate"] if rows[0]["n"] == 1 and rows[0]["rate"] > 0 else float("nan")
+        rows = bracketed(sizes, args, Path(folder))
     print(f"\n{args.map}, exchange, {args.seconds:g} sim s, seed {args.seed}, "
           f"{os.cpu_count()} cores")
-    cpu_base = (rows[0]["sim_per_cpu"] if rows[0]["n"] == 1 and rows[0]["sim_per_cpu"] > 0
-                else float("nan"))  # a run too short for two samples of its steady part
     print("| N | robot-sim-s per wall s | vs N=1 | sim-s per agent CPU-s | vs N=1 | memory per "
           "agent (PSS, MB) | messages per robot per sim-s | exchange % of agent CPU (send / "
           "receive / callbacks) | load average |")
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['n']} | {r['rate']:.1f} | {r['rate'] / base:.2f} | "
-              f"{r['sim_per_cpu']:.1f} | {r['sim_per_cpu'] / cpu_base:.2f} | {r['pss']:.0f} | "
+        print(f"| {r['n']} | {r['rate']:.1f} | {r['rate'] / r['base_rate']:.2f} | "
+              f"{r['sim_per_cpu']:.1f} | {r['sim_per_cpu'] / r['base_cpu']:.2f} | {r['pss']:.0f} | "
               f"{r['messages']:.0f} | {r['exchange_cpu']:.1f} ({r['send_cpu']:.1f} / "
               f"{r['receive_cpu']:.1f} / {r['callbacks_cpu']:.1f}) | {r['load']:.1f} |")
     print("targets: at N = 32 the rate >= 0.8 of N = 1's; exchange <= 10% of an agent's time")
