@@ -6,10 +6,10 @@ N = 1, 8, 32 by default (64 with --sizes 1,8,32,64 if memory allows).
 Per swarm size it prints:
 - rate: aggregate robot-sim-seconds per wall second in the steady part of the run, and that
   rate against N = 1's (target at N = 32: >= 0.8). N = 1 runs before the first size and after
-  each, and a size is compared with the mean of the two N = 1 runs beside it: the machine's
-  speed moves between minutes. A rate is the sum over robots of each robot's sim
-  seconds from its first saved record to its last, over the wall seconds between the two
-  files' modification times (start-up excluded; a sampled wall clock would be off by up to
+  each (3 runs a turn, the median kept), and a size is compared with the mean of the two turns
+  beside it: the machine's speed moves between minutes. A rate is the sum over robots of each
+  robot's sim seconds from its first saved record to its last, over the wall seconds between
+  the two files' modification times (start-up excluded; a sampled wall clock would be off by up to
   its period, half a second, in an N = 1 run of about one wall second). On a machine shared
   with other work the wall-clock rate says more about the others than about the swarm, so it
   also prints each agent's sim seconds per CPU second of its process (from the moment all
@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import itertools
 import json
 import os
 import tempfile
@@ -38,6 +39,7 @@ from pathlib import Path
 
 from swarm.launch import launch
 
+ANCHOR_RUNS = 3  # N = 1 runs per turn
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 
 
@@ -150,30 +152,38 @@ def measure(n: int, args: argparse.Namespace, folder: Path) -> dict[str, float]:
 
 
 def bracketed(sizes: list[int], args: argparse.Namespace, folder: Path) -> list[dict]:
-    """Each size once, with an N = 1 run before the first and after each: the machine's speed
-    moves between minutes (a robot's sim-s per CPU-s went from 97 to 47 in one hour), so each
-    size is compared with the N = 1 runs on either side of it. Rows: N = 1 (the median of its
-    runs), then each size with ``base_rate`` and ``base_cpu``, the means of its two N = 1s."""
+    """Each size once, with N = 1 before the first and after each: the machine's speed moves
+    between minutes (a robot's sim-s per CPU-s went from 97 to 47 in one hour), so each size is
+    compared with the N = 1 runs on either side of it. N = 1 runs about one wall second, so
+    each of its turns is the median of ``ANCHOR_RUNS`` runs. Rows: N = 1 (the median of all its
+    turns), then each size with ``base_rate`` and ``base_cpu``, the means of the two beside it."""
     def run(n: int) -> dict:
-        row = measure(n, args, folder / f"run{len(done)}")
-        done.append(row)
+        row = measure(n, args, folder / f"run{next(count)}")
         print(f"N={n} done: {row}", flush=True)
         return row
 
-    done: list[dict] = []
-    before = run(1)
+    def anchor() -> dict:
+        return median([run(1) for _ in range(ANCHOR_RUNS)])
+
+    count = itertools.count()
+    before = anchor()
     rows, anchors = [], [before]
     for n in (n for n in sizes if n != 1):
-        row, after = run(n), run(1)
+        row, after = run(n), anchor()
         row["base_rate"] = (before["rate"] + after["rate"]) / 2
         row["base_cpu"] = (before["sim_per_cpu"] + after["sim_per_cpu"]) / 2
         rows.append(row)
         anchors.append(after)
         before = after
-    anchor = sorted(anchors, key=lambda r: r["rate"])[len(anchors) // 2]
     rates = ", ".join(f"{r['rate']:.1f}" for r in anchors)
-    print(f"N=1 rates, before and after each size: {rates}; the median's row is shown")
-    return [{**anchor, "base_rate": anchor["rate"], "base_cpu": anchor["sim_per_cpu"]}, *rows]
+    print(f"N=1, before and after each size (each the median of {ANCHOR_RUNS} runs): {rates}")
+    first = median(anchors)
+    return [{**first, "base_rate": first["rate"], "base_cpu": first["sim_per_cpu"]}, *rows]
+
+
+def median(runs: list[dict]) -> dict:
+    """The run of median rate (the upper one of an even count)."""
+    return sorted(runs, key=lambda r: r["rate"])[len(runs) // 2]
 
 
 def main() -> None:
