@@ -108,13 +108,18 @@ def session_config(
     extra: Mapping[str, Any] | None = None,
 ) -> zenoh.Config:
     """A zenoh configuration (every session's and router's): ``config_file`` (zenoh json5) as the
-    base, or multicast scouting off without one; then the mode, the endpoints and ``extra``
-    (``{"json/path": value}``) over it."""
+    base, or without one multicast scouting off and zenoh's shared-memory transport off; then
+    the mode, the endpoints and ``extra`` (``{"json/path": value}``) over it.
+
+    Shared memory carries nothing of ours (it needs payloads allocated from its pool; ours are
+    bytes), yet each session maps its segments and runs its tasks: at 32 agents on 2 cores it
+    cost about 100 MB of memory an agent and a sixth of the swarm's speed."""
     if config_file is not None:
         conf = zenoh.Config.from_file(config_file)
     else:
         conf = zenoh.Config()
         conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("transport/shared_memory/enabled", "false")
     conf.insert_json5("mode", json.dumps(mode))
     if listen:
         conf.insert_json5("listen/endpoints", json.dumps(list(listen)))

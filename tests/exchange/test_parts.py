@@ -40,11 +40,12 @@ def zenoh_json(config: MeshConfig, path: str):
     return json.loads(config.to_zenoh().get_json(path))
 
 
-def test_peer_defaults_are_loopback_without_multicast():
+def test_peer_defaults_are_loopback_without_multicast_or_shared_memory():
     config = MeshConfig(swarm_id="s", agent_id="a")
     assert zenoh_json(config, "mode") == "peer"
     assert zenoh_json(config, "listen/endpoints") == ["tcp/127.0.0.1:0"]
     assert zenoh_json(config, "scouting/multicast/enabled") is False
+    assert zenoh_json(config, "transport/shared_memory/enabled") is False
 
 
 def test_client_mode_and_comma_separated_endpoints():
