@@ -79,7 +79,10 @@ def test_late_joiner_gets_the_best_bundles_through_the_queryable(spawn):
     late = spawn("agent", id="c", listen=plan[2].listen, connect=plan[2].connect, every=0)
     late.wait_for(ready, 20, "c ready")
     ready_at = late.events("ready")
-    got = late.wait_for(lambda p: {"a", "b"} <= origins_seen(p) and p.events("tree"), 5, "trees")
+    # a peer's first tree can come with its first signed word, which makes it a member: the node
+    # prints the join on its next turn, after the tree
+    got = late.wait_for(lambda p: {"a", "b"} <= origins_seen(p) and p.events("joined"), 5,
+                        "trees and a join")
     assert ready_at and got
     # it was caught up at once: within a second of its session being ready
     assert max(e["t"] for e in late.events("tree")) - late.events("joined")[0]["t"] < 1.0
