@@ -70,6 +70,7 @@ MAX_SEQ = (1 << 63) - 1
 _ARRAY_LEN = max(MAX_TREES, MAX_FEATURES, MAX_CLASSES)
 _INT = "<i4"
 _FLOAT = "<f8"
+_INT_BYTES, _FLOAT_BYTES = int(_INT[-1]), int(_FLOAT[-1])
 #: name -> dtype of each node array of a bundle: one msgpack bin holding all trees' nodes
 TREE_ARRAYS = {
     "feature": _INT,
@@ -450,22 +451,24 @@ def read_bundle(
 def _tree_keys(message: dict[str, Any], nodes: list[int], names: list[list[str]]) -> list[str]:
     """Each tree's :func:`tree_key`, from slices of the bundle's feature and threshold bytes."""
     n_nodes = sum(nodes)
-    binaries = []
-    for name in ("feature", "threshold"):
-        data, size = message.get(name), int(_ARRAYS[name][-1])
-        if type(data) is not bytes:
-            raise DecodeError("malformed", f"'{name}' must be a binary")
-        if len(data) != n_nodes * size:
-            raise DecodeError("invalid", f"'{name}' must hold exactly {n_nodes} {_ARRAYS[name]}")
-        binaries.append((data, size))
-    (feature, fsize), (threshold, tsize) = binaries
+    feature, threshold = (_binary(message, name, n_nodes) for name in ("feature", "threshold"))
     keys, start = [], 0
     for n, features in zip(nodes, names, strict=True):
         end = start + n
-        keys.append(tree_key(feature[start * fsize : end * fsize],
-                             threshold[start * tsize : end * tsize], features))
+        keys.append(tree_key(feature[_INT_BYTES * start : _INT_BYTES * end],
+                             threshold[_FLOAT_BYTES * start : _FLOAT_BYTES * end], features))
         start = end
     return keys
+
+
+def _binary(message: dict[str, Any], name: str, items: int) -> bytes:
+    """The binary ``name``, checked to hold exactly ``items`` of its dtype."""
+    data, dtype = message.get(name), _ARRAYS[name]
+    if type(data) is not bytes:
+        raise DecodeError("malformed", f"'{name}' must be a binary")
+    if len(data) != items * int(dtype[-1]):
+        raise DecodeError("invalid", f"'{name}' must hold exactly {items} {dtype}")
+    return data
 
 
 _NUMBER = {int, float}
@@ -561,24 +564,18 @@ def _read_arrays(
     n_cells = sum(map(operator.mul, nodes, widths))
     n_rows = sum(r for r in rows if r > 0)
     n_values = sum(r * m for r, m in zip(rows, n_features, strict=True) if r > 0)
-    parts = []
-    # widest items first, so that each array starts aligned
-    for name, items in (
-        ("threshold", n_nodes),
-        ("counts", n_cells),
-        ("feature", n_nodes),
-        ("left", n_nodes),
-        ("right", n_nodes),
-        ("sample_x", n_values),
-        ("sample_y", n_rows),
-    ):
-        data = message.get(name)
-        dtype = _ARRAYS[name]
-        if type(data) is not bytes:
-            raise DecodeError("malformed", f"'{name}' must be a binary")
-        if len(data) != items * int(dtype[-1]):
-            raise DecodeError("invalid", f"'{name}' must hold exactly {items} {dtype}")
-        parts.append(data)
+    parts = [  # widest items first, so that each array starts aligned
+        _binary(message, name, items)
+        for name, items in (
+            ("threshold", n_nodes),
+            ("counts", n_cells),
+            ("feature", n_nodes),
+            ("left", n_nodes),
+            ("right", n_nodes),
+            ("sample_x", n_values),
+            ("sample_y", n_rows),
+        )
+    ]
     buffer = bytearray().join(parts)  # writable, so frombuffer needs no further copy
     n_floats = n_nodes + n_cells
     floats = np.frombuffer(buffer, _FLOAT, n_floats)
