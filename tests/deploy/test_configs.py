@@ -46,3 +46,9 @@ def test_agent_configs_mode_from_file_and_connect_override():
                       config_file=str(ZENOH / "peer.json5")).to_zenoh()
     assert _get(peer, "mode") == "peer"
     assert _get(peer, "listen/endpoints") == ["tls/192.0.2.2:7450"]
+
+
+def test_every_shipped_config_turns_zenohs_shared_memory_off():
+    for name in ("router", "client", "peer"):
+        conf = zenoh.Config.from_file(str(ZENOH / f"{name}.json5"))
+        assert _get(conf, "transport/shared_memory/enabled") is False, name
