@@ -3,6 +3,7 @@ hostile input, and client mode through `swarm router`."""
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 import signal
 import time
@@ -244,9 +245,12 @@ def test_a_clock_counts_only_once_the_bundle_it_names_is_here():
         assert a.peer_clocks() == {"b": 4.5}
 
 
-def test_trees_the_receiver_names_as_judged_come_undecoded_and_still_tick():
+@contextlib.contextmanager
+def met_pair(swarm_id: str):
+    """Meshes a and b that are members of each other (b's first signed word, a clock at 0), and
+    a deadline 10 wall s from their start."""
     plan = local_endpoints(2)
-    configs = [MeshConfig(swarm_id="judged", agent_id=i, listen=[p.listen],
+    configs = [MeshConfig(swarm_id=swarm_id, agent_id=i, listen=[p.listen],
                           connect=p.connect) for i, p in zip("ab", plan, strict=True)]
     roster, keys = generate("ab")
     with Mesh(configs[0], keys["a"], roster) as a, Mesh(configs[1], keys["b"], roster) as b:
@@ -254,6 +258,11 @@ def test_trees_the_receiver_names_as_judged_come_undecoded_and_still_tick():
         b.publish_clock(0.0)
         while [a.peers(), b.peers()] != [{"b"}, {"a"}] and time.monotonic() < deadline:
             time.sleep(0.01)
+        yield a, b, deadline
+
+
+def test_trees_the_receiver_names_as_judged_come_undecoded_and_still_tick():
+    with met_pair("judged") as (a, b, deadline):
         judged: set[str] = set()
         a.skip_trees(judged)  # read as it changes
         offers = random_offers(np.random.default_rng(0), n_trees=2, n_nodes=5, origin="b",
@@ -273,15 +282,7 @@ def test_trees_the_receiver_names_as_judged_come_undecoded_and_still_tick():
 
 
 def test_a_bundle_is_a_tick_of_its_own_time_and_an_older_one_moves_no_clock():
-    plan = local_endpoints(2)
-    configs = [MeshConfig(swarm_id="bundletick", agent_id=i, listen=[p.listen],
-                          connect=p.connect) for i, p in zip("ab", plan, strict=True)]
-    roster, keys = generate("ab")
-    with Mesh(configs[0], keys["a"], roster) as a, Mesh(configs[1], keys["b"], roster) as b:
-        deadline = time.monotonic() + 10
-        b.publish_clock(0.0)  # its first signed word makes it a member
-        while [a.peers(), b.peers()] != [{"b"}, {"a"}] and time.monotonic() < deadline:
-            time.sleep(0.01)
+    with met_pair("bundletick") as (a, b, deadline):
         offers = random_offers(np.random.default_rng(0), n_trees=1, n_nodes=5, origin="b")
         b.publish_trees(offers, 2.0)  # no clock after it: the bundle says b is at 2.0
         while a.peer_clocks().get("b") != 2.0 and time.monotonic() < deadline:
