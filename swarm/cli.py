@@ -506,6 +506,8 @@ def _add_view_command(sub: argparse._SubParsersAction) -> None:
         try:
             viewer.announce(f"showing {args.file}")
             viewer.wait()
+        except KeyboardInterrupt:
+            pass  # Ctrl-C or SIGTERM closes it, even one that comes before the wait began
         finally:
             viewer.stop()
         return 0
