@@ -153,8 +153,8 @@ class AgentConfig(_Section):
     share_trees: int = 1               # how many of its own fittest trees go in a bundle
     # whose trees it takes (swarm.agent.reputation; trust_proof 0: every origin's, each tree
     # judged where it may never have been by the forest's two sample tests)
-    trust_proof: int = 20              # samples of an origin's checked before it is trusted
-    trust_threshold: float = 0.6       # share of them that must agree with what it measured
+    trust_proof: int = 5               # own samples an origin's claims must meet (witnesses)
+    trust_threshold: float = 0.6       # share of them at which its latest claim must agree
     trust_radius: float = 0.15         # how near a look one measured a sample must lie to count
     lag_bound: float = 2.0             # never run more sim seconds ahead of the slowest live peer
     checkpoint_period: float = 5.0     # sim seconds between a robot's checkpoints (--resume)

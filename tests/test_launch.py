@@ -255,7 +255,7 @@ def test_an_exchange_run_repeats_exactly_with_its_seed_even_under_load(tmp_path,
                    for _ in range(2 * k)]
         try:
             run = launches(tmp_path / f"run{k}", "-n", "3", "--map", "islands", "--mode",
-                           "exchange", "--seed", "3", "--time-limit", "40")
+                           "exchange", "--seed", "3", "--time-limit", "50")  # first trees 36-42 s
             code, _, err = run.wait()
         finally:
             for burner in burners:

@@ -33,7 +33,8 @@ import numpy as np
 from swarm.files import write_atomic
 
 MAGIC = b"SWARMCKP"
-VERSION = 3      # 2: a whole robot (forest, world, loop); 3: and where it was at each share
+VERSION = 4      # 2: a whole robot (forest, world, loop); 3: and where it was at each share;
+#                  4: trust by witness (swarm.agent.reputation)
 _HEADER = struct.Struct(">8sHQ32s")      # magic, version, payload bytes, blake2b-256 of payload
 _ARRAY = "__ndarray__"
 _INT = "__int__"                         # an int beyond 64 bits (a generator's state), as text

@@ -610,16 +610,22 @@ class EvolutionaryForest:
             return bool((found == said).mean() > 0.5)
         return self._beats_guessing(found == said, said)
 
-    def claims(self, tree: Tree, X: Any, y: Any, radius: float) -> tuple[int, int]:
-        """How many of a tree's samples S_i (looks in its feature order, labels as indices into
-        its classes) lie within ``radius`` of a recent sample of this learner's, over the
-        features both know (checked), and how many of those carry the nearest one's label
-        (agreed)."""
+    def claims(self, tree: Tree, X: Any, y: Any, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        """Which of this learner's recent samples bear witness to a tree's samples S_i (looks in
+        its feature order, labels as indices into its classes), and whether each agrees.
+
+        A sample of the tree's is checked where it lies within ``radius`` of a recent sample of
+        this learner's, over the features both know: the nearest is its witness. Returns the
+        witnesses' serials (how many samples this learner had learned before each: a witness
+        is the same sample whatever the ring holds now), ascending, and for each whether most
+        of the tree's samples it witnessed carry its label. Many copies of one claim, or of
+        claims about the same ground, meet the same witnesses: they are one piece of evidence,
+        not many (:class:`~swarm.agent.reputation.Reputation`)."""
         n = self._recent.n
         cols = [self._fidx.get(f, -1) for f in tree.features]
         both = [j for j, c in enumerate(cols) if c >= 0]
         if n == 0 or not both or not len(y):
-            return 0, 0
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool)
         labels = np.array([self._cidx.get(c, -1) for c in tree.classes], dtype=np.int64)
         said = labels[np.asarray(y, dtype=np.int64)]
         mine = np.nan_to_num(self._recent.X[:n][:, [cols[j] for j in both]])
@@ -627,8 +633,13 @@ class EvolutionaryForest:
         d2 = _squared_distances(theirs, mine)
         nearest = np.argmin(d2, axis=1)
         near = d2[np.arange(nearest.size), nearest] <= radius**2
-        agreed = self._recent.y[:n][nearest[near]] == said[near]
-        return int(agreed.sum()), int(near.sum())
+        slots = nearest[near]
+        agree = self._recent.y[:n][slots] == said[near]
+        newest = self._recent.pos - 1
+        serials = self._n_seen - 1 - (newest - slots) % self._recent.size
+        witnesses, which = np.unique(serials, return_inverse=True)
+        votes = np.bincount(which, weights=np.where(agree, 1.0, -1.0), minlength=witnesses.size)
+        return witnesses.astype(np.int64), votes > 0
 
     def adopt(
         self,

@@ -520,9 +520,9 @@ class Agent:
         pair = None if samples is None else (samples["x"], samples["y"])
         vouched = False
         if self.cfg.trust_proof > 0:
-            agreed, checked = ((0, 0) if pair is None else
-                               self.forest.claims(tree, *pair, radius=self.cfg.trust_radius))
-            refusal = self._trust.judge(origin, agreed, checked) or self._trust.examine(
+            witnesses, agreed = (((), ()) if pair is None else
+                                 self.forest.claims(tree, *pair, radius=self.cfg.trust_radius))
+            refusal = self._trust.judge(origin, witnesses, agreed) or self._trust.examine(
                 *((0, 0) if pair is None else (tree.reads(*pair), len(pair[1]))))
             if refusal is not None:
                 self._refused(refusal)

@@ -1,16 +1,23 @@
 """How far each origin's claims have held: a peer's trees bring their samples S_i (looks and
-labels), and where this robot measured ground that looks the same, each sample agrees with what
-it measured or not (:meth:`EvolutionaryForest.claims`). An origin whose claims have agreed
-often enough, on enough samples, is trusted: its trees may teach ground this robot has not met,
-judged by their score alone. One whose claims have not been checked enough yet, or have failed,
-gets nothing in. A liar with a valid credential must tell the truth about the ground its
-victims know to be heard at all, and a lie about that ground costs it its say.
+labels), and where this robot measured ground that looks the same, its own sample there bears
+witness: the claim agrees with what it measured or not (:meth:`EvolutionaryForest.claims`). An
+origin whose claims have agreed at enough witnesses, and at enough of them, is trusted: its
+trees may teach ground this robot has not met, judged by their score alone. One whose claims
+have not met enough witnesses yet, or have failed, gets nothing in. A liar with a valid
+credential must tell the truth about the ground its victims know to be heard at all, and a lie
+about that ground costs it its say.
+
+Each witness counts once per origin, with the verdict of the latest claim it met: the same
+claim sent again, or a hundred claims about one patch of ground, are one piece of evidence (a
+liar that resends a claim that happened to hold would otherwise buy trust with copies).
 
 >>> trust = Reputation(threshold=0.6, proof=10)
->>> trust.hear("r1", agreed=9, checked=10); trust.hear("r2", agreed=2, checked=10)
+>>> trust.hear("r1", range(10), [True] * 9 + [False]); trust.hear("r2", range(10), [False] * 10)
 >>> trust.trusts("r1"), trust.trusts("r2"), trust.trusts("r3")
 (True, False, False)
->>> trust.judge("r1", agreed=5, checked=10), trust.judge("r1", agreed=3, checked=3)
+>>> trust.hear("r3", [4] * 10, [True] * 10); trust.trusts("r3")  # one witness, not ten
+False
+>>> trust.judge("r1", range(10, 20), [True] * 5 + [False] * 5), trust.judge("r1", [7], [True])
 ('samples disagree', None)
 
 Its samples vouch for a tree only if the tree's own counts read them as labelled: a tree with
@@ -22,37 +29,58 @@ none, or whose counts contradict them (its samples true, its leaves lying), is n
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
+import numpy as np
+
 #: why a tree is refused by whom it comes from or what its samples say of it
 REFUSALS = ("untrusted", "samples disagree", "no samples", "misreads its samples")
+_UNSEEN = -1  # a witness an origin's claims never met
 
 
 class Reputation:
-    """Per origin: its samples checked against this robot's measurements and those that agreed."""
+    """Per origin: the verdict of its latest claim at each witness (a sample of this robot's, by
+    serial) that its claims met."""
 
-    def __init__(self, threshold: float = 0.6, proof: int = 20) -> None:
+    def __init__(self, threshold: float = 0.6, proof: int = 5) -> None:
         self.threshold = threshold
         self.proof = proof
-        self._agreed: dict[str, int] = {}
-        self._checked: dict[str, int] = {}
+        self._verdicts: dict[str, np.ndarray] = {}  # int8 by witness serial: -1, 0 or 1
 
-    def hear(self, origin: str, agreed: int, checked: int) -> None:
-        """Count ``checked`` samples of ``origin``'s, ``agreed`` of them right."""
-        self._agreed[origin] = self._agreed.get(origin, 0) + int(agreed)
-        self._checked[origin] = self._checked.get(origin, 0) + int(checked)
+    def hear(self, origin: str, witnesses: Sequence[int], agreed: Sequence[bool]) -> None:
+        """Note, for each of ``witnesses``, whether ``origin``'s claim there ``agreed``."""
+        witnesses = np.asarray(witnesses, dtype=np.int64)
+        if not witnesses.size:
+            return
+        verdicts = self._verdicts.get(origin, np.zeros(0, dtype=np.int8))
+        if witnesses.max() >= verdicts.size:  # grown by half again: a run's samples, not more
+            grown = np.full(max(int(witnesses.max()) + 1, verdicts.size * 3 // 2), _UNSEEN,
+                            dtype=np.int8)
+            grown[: verdicts.size] = verdicts
+            verdicts = self._verdicts[origin] = grown
+        verdicts[witnesses] = np.asarray(agreed, dtype=bool)
+
+    def counts(self, origin: str) -> tuple[int, int]:
+        """The witnesses of ``origin``'s claims whose latest claim agreed, and all of them."""
+        verdicts = self._verdicts.get(origin)
+        if verdicts is None:
+            return 0, 0
+        return int((verdicts == 1).sum()), int((verdicts != _UNSEEN).sum())
 
     def trusts(self, origin: str) -> bool:
-        """Whether ``origin``'s claims were checked on ``proof`` samples at least, and enough
-        of them agreed (:meth:`_held`)."""
-        return self._held(self._agreed.get(origin, 0), self._checked.get(origin, 0))
+        """Whether ``origin``'s claims met ``proof`` witnesses at least, and agreed at enough of
+        them (:meth:`_held`)."""
+        return self._held(*self.counts(origin))
 
-    def judge(self, origin: str, agreed: int, checked: int) -> str | None:
-        """Count one tree's checked samples for its origin; why not to take it ("untrusted": its
-        origin is not trusted; "samples disagree": its own samples, enough to judge by, do not
+    def judge(self, origin: str, witnesses: Sequence[int], agreed: Sequence[bool]) -> str | None:
+        """Note one tree's claims for its origin; why not to take it ("untrusted": its origin is
+        not trusted; "samples disagree": its own claims, at enough witnesses to judge by, do not
         hold), or None to take it."""
-        self.hear(origin, agreed, checked)
+        self.hear(origin, witnesses, agreed)
         if not self.trusts(origin):
             return "untrusted"
-        if checked >= self.proof and not self._held(agreed, checked):
+        checked = len(witnesses)
+        if checked >= self.proof and not self._held(int(np.count_nonzero(agreed)), checked):
             return "samples disagree"
         return None
 
@@ -68,13 +96,13 @@ class Reputation:
         return None
 
     def _held(self, agreed: int, checked: int) -> bool:
-        """``proof`` samples checked at least, and the share that agreed (counting one more that
-        did and one more that did not) ``threshold`` or more."""
+        """``proof`` witnesses at least, and the share that agreed (counting one more that did
+        and one more that did not) ``threshold`` or more."""
         return checked >= self.proof and (agreed + 1) / (checked + 2) >= self.threshold
 
     def state(self) -> dict:
-        return {"agreed": dict(self._agreed), "checked": dict(self._checked)}
+        return {"verdicts": {origin: v.copy() for origin, v in self._verdicts.items()}}
 
     def load_state(self, state: dict) -> None:
-        self._agreed = {str(k): int(v) for k, v in state.get("agreed", {}).items()}
-        self._checked = {str(k): int(v) for k, v in state.get("checked", {}).items()}
+        self._verdicts = {str(k): np.asarray(v, dtype=np.int8).copy()
+                          for k, v in state.get("verdicts", {}).items()}

@@ -7,6 +7,7 @@ import pytest
 
 from swarm.agent import kernels as K
 from swarm.agent.forest import EvolutionaryForest, Member
+from swarm.agent.reputation import Reputation
 from swarm.agent.tree import Tree, TreeFormatError
 
 
@@ -475,11 +476,42 @@ def test_a_class_few_voters_know_counts_in_proportion_under_a_quorum():
     assert share[0.5] > 0.0                   # still heard, in proportion
 
 
-def test_claims_count_the_samples_that_meet_the_receivers_and_agree():
+def test_claims_name_the_receivers_witnesses_and_whether_they_agree():
     """A tree's samples are checked only where the receiver measured ground that looks the
-    same (within the radius), and agree where they carry its label: an honest sender's agree,
-    the same samples with two labels swapped do not, and samples of ground the receiver never
-    met are not checked at all."""
+    same (within the radius): its own sample there is the witness, named by serial. An honest
+    sender's agree, the same samples with two labels swapped do not, samples of ground the
+    receiver never met meet no witness, and a witness stays the same sample when newer ones
+    have pushed it along the ring."""
+    draw = _four_clusters()
+    a = EvolutionaryForest(seed=1, feature_fraction=1.0)
+    b = EvolutionaryForest(seed=2, feature_fraction=1.0, buffer_size=64)
+    for _ in range(10):
+        a.learn_many(*draw([0, 1, 3], 16))
+        b.learn_many(*draw([0, 3], 16))
+    sent = a.fittest(1)[0]
+    x, y = sent.samples
+    witnesses, agreed = b.claims(sent.tree, x, y, radius=0.25)
+    label = np.array(sent.tree.classes)[y]
+    assert np.isin(label, [0, 3]).sum() >= witnesses.size > 0  # cluster 1: ground b never met
+    assert agreed.all() and (np.diff(witnesses) > 0).all()
+    assert (witnesses >= b.n_seen - 64).all() and (witnesses < b.n_seen).all()  # in its ring
+    zero, three = sent.tree.classes.index(0), sent.tree.classes.index(3)
+    lying = np.where(y == zero, three, np.where(y == three, zero, y))
+    same, lied = b.claims(sent.tree, x, lying, radius=0.25)
+    assert (same == witnesses).all() and not lied.any()
+    assert b.claims(sent.tree, x, y, radius=1e-6)[0].size == 0
+    before = b.n_seen
+    b.learn_many(*draw([1], 16))  # the ring turns: a witness still in it keeps its serial, one
+    kept, _ = b.claims(sent.tree, x, y, radius=0.25)  # pushed out is never named again
+    still = witnesses[witnesses >= b.n_seen - 64]
+    assert 0 < still.size < witnesses.size and np.isin(still, kept).all()
+    assert (kept >= b.n_seen - 64).all() and (kept >= before).any()  # and cluster 1's are new
+
+
+def test_copies_of_a_lucky_claim_buy_no_trust():
+    """A liar whose few samples happen to agree with the receiver's ground, sent again and
+    again with its looks moved a hair, meets the same few witnesses: it stays below the proof that
+    one honest tree of samples across the shared ground gives at once."""
     draw = _four_clusters()
     a = EvolutionaryForest(seed=1, feature_fraction=1.0)
     b = EvolutionaryForest(seed=2, feature_fraction=1.0)
@@ -488,14 +520,15 @@ def test_claims_count_the_samples_that_meet_the_receivers_and_agree():
         b.learn_many(*draw([0, 3], 16))
     sent = a.fittest(1)[0]
     x, y = sent.samples
-    agreed, checked = b.claims(sent.tree, x, y, radius=0.25)
-    label = np.array(sent.tree.classes)[y]
-    assert checked == np.isin(label, [0, 3]).sum() > 0  # cluster 1: ground b never met
-    assert agreed == checked
-    zero, three = sent.tree.classes.index(0), sent.tree.classes.index(3)
-    lying = np.where(y == zero, three, np.where(y == three, zero, y))
-    assert b.claims(sent.tree, x, lying, radius=0.25) == (0, checked)
-    assert b.claims(sent.tree, x, y, radius=1e-6) == (0, 0)
+    lucky = np.flatnonzero(np.isin(np.array(sent.tree.classes)[y], [0, 3]))[:3]
+    jitter = np.random.default_rng(3)
+    liar, honest = Reputation(proof=5), Reputation(proof=5)
+    for _ in range(50):
+        xs = x[lucky] + jitter.normal(0.0, 1e-5, x[lucky].shape)
+        liar.hear("liar", *b.claims(sent.tree, xs, y[lucky], radius=0.25))
+    assert liar.counts("liar")[1] <= 3 and not liar.trusts("liar")
+    honest.hear("honest", *b.claims(sent.tree, x, y, radius=0.25))
+    assert honest.trusts("honest")
 
 
 def test_a_vouched_tree_is_spared_the_tests_of_ground_it_never_met():
