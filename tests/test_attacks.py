@@ -65,14 +65,16 @@ def test_a_rogue_peer_costs_the_honest_robots_nothing(tmp_path, map_name):
 def test_a_lying_rogue_gets_nothing_in(tmp_path):
     """The lies, at 10x the honest share rate on bands. Inverted trees, early and rich: their
     samples contradict what the honest robots measured, so the rogue is never trusted
-    (swarm.agent.reputation). Trees whose samples are true but whose counts lie, and inverted
-    trees with no samples beside true samples that earn the rogue trust: the rogue is trusted,
-    and the trees are refused as what they are. None of its trees gets in; the honest robots do
+    (swarm.agent.reputation). Trees whose samples are true but whose counts lie (everywhere,
+    or only where few of their samples are), and inverted trees with no samples beside true
+    samples that earn the rogue trust: the rogue is trusted, and the trees are refused as what
+    they are. None of its trees gets in; the honest robots do
     what they do without it."""
     base = attack.run(tmp_path / "honest", "bands", 1, TIME_LIMIT)
     assert base["code"] == 0
     for lies, refusals in (("inverted,inverted-any", ("untrusted",)),
-                           ("counts-lie,sampleless", ("misreads its samples", "no samples"))):
+                           ("counts-lie,sampleless,minority",
+                            ("misreads its samples", "no samples"))):
         hit = attack.run(tmp_path / lies, "bands", 1, TIME_LIMIT, lies, rate=10.0, pace=PACE)
         assert hit["code"] == 0
         for lie in lies.split(","):

@@ -523,7 +523,8 @@ class Agent:
             witnesses, agreed = (((), ()) if pair is None else
                                  self.forest.claims(tree, *pair, radius=self.cfg.trust_radius))
             refusal = self._trust.judge(origin, witnesses, agreed) or self._trust.examine(
-                *((0, 0) if pair is None else (tree.reads(*pair), len(pair[1]))))
+                *((0, 0) if pair is None else
+                  (tree.reads(*pair), len(pair[1]), tree.contradicted(*pair))))
             if refusal is not None:
                 self._refused(refusal)
                 return

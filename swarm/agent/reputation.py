@@ -21,10 +21,14 @@ False
 ('samples disagree', None)
 
 Its samples vouch for a tree only if the tree's own counts read them as labelled: a tree with
-none, or whose counts contradict them (its samples true, its leaves lying), is not taken.
+none, or whose counts contradict them (its samples true, its leaves lying), is not taken; nor
+is one whose leaves contradict the samples there for more than a few of them (``LEAF_SLACK``),
+though it reads most of them right (its leaves lying where few of its samples are).
 
 >>> trust.examine(read=0, of=0), trust.examine(read=1, of=10), trust.examine(read=9, of=10)
 ('no samples', 'misreads its samples', None)
+>>> trust.examine(read=87, of=100, contradicted=13), trust.examine(read=99, of=100, contradicted=1)
+('misreads its samples', None)
 """
 
 from __future__ import annotations
@@ -36,6 +40,10 @@ import numpy as np
 #: why a tree is refused by whom it comes from or what its samples say of it
 REFUSALS = ("untrusted", "samples disagree", "no samples", "misreads its samples")
 _UNSEEN = -1  # a witness an origin's claims never met
+#: the share of a tree's samples that may lie in leaves whose counts say otherwise: an honest
+#: tree's counts also hold samples it no longer keeps (at most 1.2% of the samples of 461
+#: robots' trees on bands; a tree whose leaves lie where its samples are few, at its median, 13%)
+LEAF_SLACK = 0.05
 
 
 class Reputation:
@@ -84,14 +92,15 @@ class Reputation:
             return "samples disagree"
         return None
 
-    def examine(self, read: int, of: int) -> str | None:
+    def examine(self, read: int, of: int, contradicted: int = 0) -> str | None:
         """Why not to take a tree whose counts read ``read`` of its ``of`` samples as labelled
-        (:meth:`Tree.reads`): "no samples" (nothing vouches for it), "misreads its samples"
-        (the share read, counting one more read and one more not, below ``threshold``); or
-        None."""
+        (:meth:`Tree.reads`) and contradict the samples of their leaf for ``contradicted`` of
+        them (:meth:`Tree.contradicted`): "no samples" (nothing vouches for it), "misreads its
+        samples" (the share read, counting one more read and one more not, below
+        ``threshold``, or more than ``LEAF_SLACK`` of them contradicted); or None."""
         if of == 0:
             return "no samples"
-        if (read + 1) / (of + 2) < self.threshold:
+        if (read + 1) / (of + 2) < self.threshold or contradicted > LEAF_SLACK * of:
             return "misreads its samples"
         return None
 

@@ -307,6 +307,22 @@ class Tree:
         known = c.sum(axis=1) > 0
         return int((known & (c.argmax(axis=1) == np.asarray(yi, dtype=np.int64))).sum())
 
+    def contradicted(self, X: Any, yi: Any) -> int:
+        """How many rows of ``X`` reach a leaf whose most frequent class (by its counts) fewer of
+        the rows there carry than another class (``yi``: indices into :attr:`classes`): where
+        the tree's counts say other than these samples do. A tree that counts its own samples
+        and a few it no longer holds has almost none; one whose leaves lie where few of its
+        samples are has all of those."""
+        X = check_matrix(X, len(self.features))
+        yi = np.asarray(yi, dtype=np.int64)
+        n_cls = len(self.classes)
+        leaf = self.apply(X)
+        held = np.bincount(leaf * n_cls + yi, minlength=self._n * n_cls).reshape(self._n, n_cls)
+        c = self._counts[: self._n]
+        said = c.argmax(axis=1)
+        lying = (c.sum(axis=1) > 0) & (held[np.arange(self._n), said] < held.max(axis=1))
+        return int(held[lying].sum())
+
     # --------------------------------------------------------------- counting
     def update(self, X: np.ndarray, yi: np.ndarray) -> None:
         """Count samples (class indices ``yi``) in every node on their path."""

@@ -22,6 +22,12 @@ anyone's lockstep. Attacks (``ATTACKS``):
 - ``sampleless``: a tree that knows one class but brings the latest honest tree's true samples
   (it earns trust and is refused as a constant claim), then that honest tree inverted with no
   samples at all;
+- ``minority``: the latest honest tree and its true samples, with the counts of every leaf whose
+  samples are mostly of another class than its commonest moved to that class (on the maps, the
+  passable ground: slow ground and walls said to be passable). The samples are true, so they
+  earn trust; the tree reads most of them right (the commonest class's), so it passes as a tree
+  that agrees with its samples; it lies only where few of its samples are (a round with no
+  such leaf sends nothing);
 - ``impersonate``: such lie trees as the victim's (on its key, and in the rogue's own bundle with
   ``origin`` the victim), signed with the rogue's key;
 - ``forge``: the victim's ``bye`` and a clock of it far ahead, signed with the rogue's key, and
@@ -29,8 +35,8 @@ anyone's lockstep. Attacks (``ATTACKS``):
 - ``replay``: the victim's own earlier bundle, clock and pose, resent unchanged;
 - ``unsigned``: messages that carry no credential: an unsigned bundle, the victim's unsigned
   clock and bye, and a clock signed by a key the roster does not know;
-- ``all``: every one of the above but ``inverted-any``, ``counts-lie`` and ``sampleless`` in each
-  round (``IN_ALL``; or name several, with commas).
+- ``all``: every one of the above but ``inverted-any``, ``counts-lie``, ``sampleless`` and
+  ``minority`` in each round (``IN_ALL``; or name several, with commas).
 
 Its report, ``{"rounds", "first", "sent": {what: n}, "auth": n, "replay": n}`` (``first``: the
 sim time of its first round; the last two the messages each receiver must drop as
@@ -67,8 +73,8 @@ from swarm.signals import StopFlag
 ROGUE = "rogue"
 STRANGER = "mallory"
 ATTACKS = ("passable", "walls", "inverted", "inverted-any", "counts-lie", "sampleless",
-           "impersonate", "forge", "replay", "unsigned", "all")
-LIES = ("passable", "walls", "inverted", "inverted-any", "counts-lie", "sampleless")
+           "minority", "impersonate", "forge", "replay", "unsigned", "all")
+LIES = ("passable", "walls", "inverted", "inverted-any", "counts-lie", "sampleless", "minority")
 #: what ``all`` sends: the lies a rogue that has not earned trust tells, and every forgery
 IN_ALL = ("passable", "walls", "inverted", "impersonate", "forge", "replay", "unsigned")
 RICH = 3  # classes an honest tree must know to be inverted by "inverted"
@@ -199,6 +205,9 @@ def lies(kind: str, template: dict[str, Any], rich: dict[str, Any] | None,
         return [inverted(rich if kind == "inverted" else template, rng)]
     if kind == "counts-lie":
         return [inverted(template, rng, samples_too=False)]
+    if kind == "minority":
+        lie = minority(template, rng)
+        return [] if lie is None else [lie]  # no leaf to lie in: no round of it
     return [bait(template, rng), {**inverted(template, rng), "samples": None}]
 
 
@@ -219,6 +228,33 @@ def bait(template: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
     tree["counts"] = np.zeros_like(np.asarray(tree["counts"]))
     tree["counts"][:, 0] = 1.0
     return _offer(tree, dict(template["samples"]))
+
+
+def minority(template: dict[str, Any], rng: np.random.Generator) -> dict[str, Any] | None:
+    """``template``'s tree and true samples, every leaf that holds mostly samples of another class
+    than the commonest among them counting only the commonest (a lie where few samples are);
+    None if there is no such leaf (the tree would be the honest one)."""
+    tree = _renewed(template, rng)
+    x = np.asarray(template["samples"]["x"], dtype=np.float64)
+    y = np.asarray(template["samples"]["y"], dtype=np.int64)
+    feature, threshold = np.asarray(tree["feature"]), np.asarray(tree["threshold"])
+    left, right = np.asarray(tree["left"]), np.asarray(tree["right"])
+    node = np.zeros(len(x), dtype=np.int64)
+    while (feature[node] >= 0).any():  # each sample down to its leaf
+        inner = feature[node] >= 0
+        f = feature[node[inner]]
+        go_left = x[inner, f] <= threshold[node[inner]]
+        node[inner] = np.where(go_left, left[node[inner]], right[node[inner]])
+    common = int(np.bincount(y, minlength=len(tree["classes"])).argmax())
+    counts = np.asarray(tree["counts"], dtype=np.float64).copy()
+    lying = [leaf for leaf in np.unique(node)
+             if np.bincount(y[node == leaf], minlength=counts.shape[1]).argmax() != common]
+    if not lying:
+        return None
+    counts[lying] = 0.0
+    counts[lying, common] = 1.0
+    tree["counts"] = counts
+    return _offer(tree, {"x": x, "y": y})
 
 
 def inverted(template: dict[str, Any], rng: np.random.Generator,

@@ -89,6 +89,23 @@ def test_reads_counts_the_samples_its_leaves_label_as_theirs():
     assert Tree(["a", "b"], [0, 1]).reads(X[:5], y[:5]) == 0  # no counts: nothing is read
 
 
+def test_contradicted_counts_the_samples_in_leaves_whose_counts_say_otherwise():
+    rng = np.random.default_rng(4)
+    X = rng.uniform(size=(200, 1))
+    y = (X[:, 0] > 0.8).astype(int)  # a fifth of the samples of class 1, in the right leaf
+    tree = Tree.fit(X, y, max_depth=1)
+    assert tree.contradicted(X, y) == 0
+    d = tree.to_dict()
+    leaf_of_1 = int(tree.apply(X[y == 1][:1])[0])
+    d["counts"][leaf_of_1] = [5.0, 0.0]  # that leaf lies: it counts class 0 only
+    liar = Tree.from_dict(d)
+    assert liar.reads(X, y) == (y == 0).sum()  # it still reads four in five right
+    assert liar.contradicted(X, y) == (y == 1).sum()  # and contradicts every sample of class 1
+    # a tie in a leaf is no contradiction; an empty tree contradicts nothing
+    assert tree.contradicted(X[y == 1][:1].repeat(2, 0), [0, 1]) == 0
+    assert Tree(["a"], [0, 1]).contradicted(X[:5], y[:5]) == 0
+
+
 def test_empty_tree_defined_answers():
     tree = Tree(["a", "b"])
     assert tree.predict(np.zeros((3, 2))).tolist() == [None, None, None]

@@ -1,0 +1,35 @@
+"""The rogue's lies are what they say they are (the attacks run in tests/test_attacks.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm.agent.tree import Tree
+from swarm.exchange.rogue import minority
+
+
+def _template(y: np.ndarray, X: np.ndarray) -> dict:
+    tree = Tree.fit(X, y, max_depth=2)
+    return {"tree": tree.to_dict(), "samples": {"x": X, "y": np.searchsorted(tree.classes, y)}}
+
+
+def test_minority_lies_only_in_the_leaves_of_the_rarer_classes():
+    rng = np.random.default_rng(5)
+    X = rng.uniform(size=(100, 1))
+    y = np.where(X[:, 0] > 0.85, 0.1, 1.0)  # slow ground, a few of the samples
+    template = _template(y, X)
+    honest = Tree.from_dict(template["tree"])
+    lie = minority(template, rng)
+    tree, samples = Tree.from_dict(lie["tree"]), lie["samples"]
+    assert np.array_equal(samples["y"], template["samples"]["y"])  # its samples stay true
+    slow = samples["y"] == 0
+    assert honest.reads(samples["x"], samples["y"]) == 100
+    assert tree.reads(samples["x"], samples["y"]) == (~slow).sum()  # most of them read right
+    assert tree.contradicted(samples["x"], samples["y"]) == slow.sum()  # the lie, where few are
+    assert set(tree.predict(samples["x"][slow]).tolist()) == {1.0}  # slow ground said passable
+
+
+def test_minority_has_no_lie_to_tell_when_every_leaf_holds_the_commonest_class():
+    rng = np.random.default_rng(6)
+    X = rng.uniform(size=(50, 1))
+    assert minority(_template(np.ones(50), X), rng) is None
