@@ -641,6 +641,27 @@ class EvolutionaryForest:
         votes = np.bincount(which, weights=np.where(agree, 1.0, -1.0), minlength=witnesses.size)
         return witnesses.astype(np.int64), votes > 0
 
+    def witness_labels(self, serials: np.ndarray) -> np.ndarray:
+        """The labels (indices into :attr:`classes_`) of this learner's recent samples with these
+        serials (as :meth:`claims` names them; they must still be in the ring)."""
+        newest = self._recent.pos - 1
+        slots = (newest - (self._n_seen - 1 - np.asarray(serials, dtype=np.int64))) \
+            % self._recent.size
+        return self._recent.y[slots].astype(np.int64)
+
+    def cull(self, origin: str) -> int:
+        """Replace every tree of ``origin`` by a child of the fittest others (step 4, as if each
+        were the weakest); how many were replaced. For an origin that has lost the learner's
+        trust: its trees no longer vote."""
+        culled = [i for i, o in enumerate(self._origin) if o == origin]
+        culled = culled[: self.n_trees - self.n_parents]  # the parents are others'
+        if not culled:
+            return 0
+        self._fitness[culled] = -np.inf
+        for _ in culled:
+            self._recombine()
+        return len(culled)
+
     def adopt(
         self,
         tree: Tree | dict,

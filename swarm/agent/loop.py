@@ -520,11 +520,7 @@ class Agent:
         pair = None if samples is None else (samples["x"], samples["y"])
         vouched = False
         if self.cfg.trust_proof > 0:
-            witnesses, agreed = (((), ()) if pair is None else
-                                 self.forest.claims(tree, *pair, radius=self.cfg.trust_radius))
-            refusal = self._trust.judge(origin, witnesses, agreed) or self._trust.examine(
-                *((0, 0) if pair is None else
-                  (tree.reads(*pair), len(pair[1]), tree.contradicted(*pair))))
+            refusal = self._judge(origin, tree, pair, t)
             if refusal is not None:
                 self._refused(refusal)
                 return
@@ -538,6 +534,23 @@ class Agent:
         peer["adopted"] += 1
         self.record.adoptions.append((round(t, 3), round(wallclock.time(), 3)))
         self.telemetry.event(t, f"adopted a tree from {offer.get('origin')}")
+
+    def _judge(self, origin: str, tree: Tree, pair, t: float) -> str | None:
+        """Why not to take ``tree`` from ``origin`` by what its samples ``pair`` claim (see
+        swarm.agent.reputation), or None; an origin that has lost this robot's trust loses
+        its trees too (:meth:`EvolutionaryForest.cull`)."""
+        witnesses, agreed = (((), ()) if pair is None else
+                             self.forest.claims(tree, *pair, radius=self.cfg.trust_radius))
+        kinds = self.forest.witness_labels(witnesses) if len(witnesses) else ()
+        refusal = self._trust.judge(origin, witnesses, agreed, kinds)
+        if refusal == "untrusted":
+            culled = self.forest.cull(origin)
+            if culled:
+                self._peer(origin)["culled"] = self._peer(origin).get("culled", 0) + culled
+                self.telemetry.event(t, f"{origin} lost trust: {culled} of its trees culled")
+        return refusal or self._trust.examine(
+            *((0, 0) if pair is None else
+              (tree.reads(*pair), len(pair[1]), tree.contradicted(*pair))))
 
     def _refused(self, reason: str) -> None:
         self.record.refused[reason] = self.record.refused.get(reason, 0) + 1

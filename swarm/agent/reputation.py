@@ -20,6 +20,14 @@ False
 >>> trust.judge("r1", range(10, 20), [True] * 5 + [False] * 5), trust.judge("r1", [7], [True])
 ('samples disagree', None)
 
+Nor may its claims fail at nearly every witness of one kind of ground (the witnesses' own
+labels, ``kinds``) while they hold on the rest: a liar right about the common ground and
+wrong about the slow ground the robot measured has most of its witnesses with it.
+
+>>> trust.hear("r4", range(20), [True] * 16 + [False] * 4, kinds=[1] * 16 + [0] * 4)
+>>> trust.counts("r4"), trust.trusts("r4")  # 16 of 20 agree, none of the 4 of kind 0
+((16, 20), False)
+
 Its samples vouch for a tree only if the tree's own counts read them as labelled: a tree with
 none, or whose counts contradict them (its samples true, its leaves lying), is not taken; nor
 is one whose leaves contradict the samples there for more than a few of them (``LEAF_SLACK``),
@@ -44,6 +52,11 @@ _UNSEEN = -1  # a witness an origin's claims never met
 #: tree's counts also hold samples it no longer keeps (at most 1.2% of the samples of 461
 #: robots' trees on bands; a tree whose leaves lie where its samples are few, at its median, 13%)
 LEAF_SLACK = 0.05
+#: an origin's claims that met ``KIND_PROOF`` witnesses or more of one kind of ground (the
+#: witnesses' own label) must agree at ``KIND_FLOOR`` of them, counting one more that did and one
+#: more that did not; see :class:`Reputation`
+KIND_PROOF = 3
+KIND_FLOOR = 0.4
 
 
 class Reputation:
@@ -54,19 +67,21 @@ class Reputation:
         self.threshold = threshold
         self.proof = proof
         self._verdicts: dict[str, np.ndarray] = {}  # int8 by witness serial: -1, 0 or 1
+        self._kinds = np.zeros(0, dtype=np.int16)  # each witness's own label, by serial (-1)
 
-    def hear(self, origin: str, witnesses: Sequence[int], agreed: Sequence[bool]) -> None:
-        """Note, for each of ``witnesses``, whether ``origin``'s claim there ``agreed``."""
+    def hear(self, origin: str, witnesses: Sequence[int], agreed: Sequence[bool],
+             kinds: Sequence[int] | None = None) -> None:
+        """Note, for each of ``witnesses``, whether ``origin``'s claim there ``agreed``, and
+        the witness's own label (``kinds``, class indices) if given."""
         witnesses = np.asarray(witnesses, dtype=np.int64)
         if not witnesses.size:
             return
-        verdicts = self._verdicts.get(origin, np.zeros(0, dtype=np.int8))
-        if witnesses.max() >= verdicts.size:  # grown by half again: a run's samples, not more
-            grown = np.full(max(int(witnesses.max()) + 1, verdicts.size * 3 // 2), _UNSEEN,
-                            dtype=np.int8)
-            grown[: verdicts.size] = verdicts
-            verdicts = self._verdicts[origin] = grown
+        verdicts = self._verdicts[origin] = _grown(self._verdicts.get(origin), witnesses,
+                                                   np.int8)
         verdicts[witnesses] = np.asarray(agreed, dtype=bool)
+        if kinds is not None:
+            self._kinds = _grown(self._kinds, witnesses, np.int16)
+            self._kinds[witnesses] = np.asarray(kinds, dtype=np.int16)
 
     def counts(self, origin: str) -> tuple[int, int]:
         """The witnesses of ``origin``'s claims whose latest claim agreed, and all of them."""
@@ -77,14 +92,27 @@ class Reputation:
 
     def trusts(self, origin: str) -> bool:
         """Whether ``origin``'s claims met ``proof`` witnesses at least, and agreed at enough of
-        them (:meth:`_held`)."""
-        return self._held(*self.counts(origin))
+        them (:meth:`_held`), and at enough of each kind of ground (``KIND_FLOOR``)."""
+        return self._held(*self.counts(origin)) and self._holds_every_kind(origin)
 
-    def judge(self, origin: str, witnesses: Sequence[int], agreed: Sequence[bool]) -> str | None:
-        """Note one tree's claims for its origin; why not to take it ("untrusted": its origin is
-        not trusted; "samples disagree": its own claims, at enough witnesses to judge by, do not
-        hold), or None to take it."""
-        self.hear(origin, witnesses, agreed)
+    def _holds_every_kind(self, origin: str) -> bool:
+        verdicts = self._verdicts[origin]
+        kinds = self._kinds[: verdicts.size]
+        seen = (verdicts[: kinds.size] != _UNSEEN) & (kinds >= 0)
+        if not seen.any():
+            return True
+        kind = kinds[seen].astype(np.int64)
+        met = np.bincount(kind)
+        agreed = np.bincount(kind, weights=verdicts[: kinds.size][seen] == 1)
+        judged = met >= KIND_PROOF
+        return bool(((agreed[judged] + 1) / (met[judged] + 2) >= KIND_FLOOR).all())
+
+    def judge(self, origin: str, witnesses: Sequence[int], agreed: Sequence[bool],
+              kinds: Sequence[int] | None = None) -> str | None:
+        """Note one tree's claims for its origin (``kinds``: the witnesses' own labels); why not
+        to take it ("untrusted": its origin is not trusted; "samples disagree": its own claims,
+        at enough witnesses to judge by, do not hold), or None to take it."""
+        self.hear(origin, witnesses, agreed, kinds)
         if not self.trusts(origin):
             return "untrusted"
         checked = len(witnesses)
@@ -110,8 +138,21 @@ class Reputation:
         return checked >= self.proof and (agreed + 1) / (checked + 2) >= self.threshold
 
     def state(self) -> dict:
-        return {"verdicts": {origin: v.copy() for origin, v in self._verdicts.items()}}
+        return {"verdicts": {origin: v.copy() for origin, v in self._verdicts.items()},
+                "kinds": self._kinds.copy()}
 
     def load_state(self, state: dict) -> None:
         self._verdicts = {str(k): np.asarray(v, dtype=np.int8).copy()
                           for k, v in state.get("verdicts", {}).items()}
+        self._kinds = np.asarray(state.get("kinds", ()), dtype=np.int16).copy()
+
+
+def _grown(serials: np.ndarray | None, witnesses: np.ndarray, dtype) -> np.ndarray:
+    """``serials`` (-1 where unknown) long enough for ``witnesses``: grown by half again, so
+    that a run's samples, not more, make it grow."""
+    serials = np.zeros(0, dtype=dtype) if serials is None else serials
+    if witnesses.max() < serials.size:
+        return serials
+    grown = np.full(max(int(witnesses.max()) + 1, serials.size * 3 // 2), _UNSEEN, dtype=dtype)
+    grown[: serials.size] = serials
+    return grown

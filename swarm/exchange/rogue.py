@@ -28,6 +28,9 @@ anyone's lockstep. Attacks (``ATTACKS``):
   earn trust; the tree reads most of them right (the commonest class's), so it passes as a tree
   that agrees with its samples; it lies only where few of its samples are (a round with no
   such leaf sends nothing);
+- ``minority-relabelled``: the same, with the samples in those leaves relabelled to agree with
+  it (the samples lie where few of them are: where the receiver measured that ground, a few
+  of its witnesses disagree, most agree);
 - ``impersonate``: such lie trees as the victim's (on its key, and in the rogue's own bundle with
   ``origin`` the victim), signed with the rogue's key;
 - ``forge``: the victim's ``bye`` and a clock of it far ahead, signed with the rogue's key, and
@@ -36,7 +39,7 @@ anyone's lockstep. Attacks (``ATTACKS``):
 - ``unsigned``: messages that carry no credential: an unsigned bundle, the victim's unsigned
   clock and bye, and a clock signed by a key the roster does not know;
 - ``all``: every one of the above but ``inverted-any``, ``counts-lie``, ``sampleless`` and
-  ``minority`` in each round (``IN_ALL``; or name several, with commas).
+  the two ``minority`` lies in each round (``IN_ALL``; or name several, with commas).
 
 Its report, ``{"rounds", "first", "sent": {what: n}, "auth": n, "replay": n}`` (``first``: the
 sim time of its first round; the last two the messages each receiver must drop as
@@ -73,8 +76,9 @@ from swarm.signals import StopFlag
 ROGUE = "rogue"
 STRANGER = "mallory"
 ATTACKS = ("passable", "walls", "inverted", "inverted-any", "counts-lie", "sampleless",
-           "minority", "impersonate", "forge", "replay", "unsigned", "all")
-LIES = ("passable", "walls", "inverted", "inverted-any", "counts-lie", "sampleless", "minority")
+           "minority", "minority-relabelled", "impersonate", "forge", "replay", "unsigned", "all")
+LIES = ("passable", "walls", "inverted", "inverted-any", "counts-lie", "sampleless", "minority",
+        "minority-relabelled")
 #: what ``all`` sends: the lies a rogue that has not earned trust tells, and every forgery
 IN_ALL = ("passable", "walls", "inverted", "impersonate", "forge", "replay", "unsigned")
 RICH = 3  # classes an honest tree must know to be inverted by "inverted"
@@ -205,8 +209,8 @@ def lies(kind: str, template: dict[str, Any], rich: dict[str, Any] | None,
         return [inverted(rich if kind == "inverted" else template, rng)]
     if kind == "counts-lie":
         return [inverted(template, rng, samples_too=False)]
-    if kind == "minority":
-        lie = minority(template, rng)
+    if kind in ("minority", "minority-relabelled"):
+        lie = minority(template, rng, samples_too=kind == "minority-relabelled")
         return [] if lie is None else [lie]  # no leaf to lie in: no round of it
     return [bait(template, rng), {**inverted(template, rng), "samples": None}]
 
@@ -230,10 +234,12 @@ def bait(template: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
     return _offer(tree, dict(template["samples"]))
 
 
-def minority(template: dict[str, Any], rng: np.random.Generator) -> dict[str, Any] | None:
+def minority(template: dict[str, Any], rng: np.random.Generator,
+             samples_too: bool = False) -> dict[str, Any] | None:
     """``template``'s tree and true samples, every leaf that holds mostly samples of another class
-    than the commonest among them counting only the commonest (a lie where few samples are);
-    None if there is no such leaf (the tree would be the honest one)."""
+    than the commonest among them counting only the commonest (a lie where few samples are),
+    and the samples in those leaves relabelled to it too if ``samples_too``; None if there is
+    no such leaf (the tree would be the honest one)."""
     tree = _renewed(template, rng)
     x = np.asarray(template["samples"]["x"], dtype=np.float64)
     y = np.asarray(template["samples"]["y"], dtype=np.int64)
@@ -254,6 +260,8 @@ def minority(template: dict[str, Any], rng: np.random.Generator) -> dict[str, An
     counts[lying] = 0.0
     counts[lying, common] = 1.0
     tree["counts"] = counts
+    if samples_too:
+        y = np.where(np.isin(node, lying), common, y)
     return _offer(tree, {"x": x, "y": y})
 
 

@@ -531,6 +531,36 @@ def test_copies_of_a_lucky_claim_buy_no_trust():
     assert honest.trusts("honest")
 
 
+def test_a_liar_wrong_about_one_kind_of_ground_loses_trust_and_its_trees():
+    """Samples right about the ground most of them are on and relabelled on the rest: most
+    witnesses agree, those of the relabelled kind (their own labels, ``witness_labels``) do not,
+    and the origin is not trusted. Its trees adopted before are culled: children of the fittest
+    others take their places, and the population keeps its size."""
+    draw = _four_clusters()
+    a = EvolutionaryForest(seed=1, feature_fraction=1.0)
+    b = EvolutionaryForest(seed=2, feature_fraction=1.0)
+    for _ in range(10):
+        a.learn_many(*draw([0, 0, 0, 3], 16))
+        b.learn_many(*draw([0, 0, 0, 3], 16))
+    sent = a.fittest(1)[0]
+    x, y = sent.samples
+    witnesses, agreed = b.claims(sent.tree, x, y, radius=0.25)
+    kinds = b.witness_labels(witnesses)
+    assert agreed.all() and set(np.asarray(b.classes_)[kinds].tolist()) == {0, 3}
+    zero, three = sent.tree.classes.index(0), sent.tree.classes.index(3)
+    lie = np.where(y == three, zero, y)  # the walls said to be clear ground
+    honest, trust = Reputation(proof=5), Reputation(proof=5)
+    honest.hear("a", witnesses, agreed, kinds)
+    w, ok = b.claims(sent.tree, x, lie, radius=0.25)
+    trust.hear("liar", w, ok, b.witness_labels(w))
+    agreeing, met = trust.counts("liar")
+    assert agreeing / met >= 0.6 and honest.trusts("a") and not trust.trusts("liar")
+    for member in a.fittest(3):
+        assert b.adopt(member.tree, origin="liar", samples=member.samples)
+    assert b.cull("liar") == 3 and "liar" not in b.population()[2]
+    assert len(b.population()[2]) == b.n_trees and b.cull("liar") == 0
+
+
 def test_a_vouched_tree_is_spared_the_tests_of_ground_it_never_met():
     """A tree right on its own ground that calls the receiver's other ground by a class it
     knows is no better than a guess there; vouched for (its origin's claims held), its score

@@ -33,3 +33,14 @@ def test_minority_has_no_lie_to_tell_when_every_leaf_holds_the_commonest_class()
     rng = np.random.default_rng(6)
     X = rng.uniform(size=(50, 1))
     assert minority(_template(np.ones(50), X), rng) is None
+
+
+def test_minority_relabelled_makes_its_samples_agree_with_its_lie():
+    rng = np.random.default_rng(7)
+    X = rng.uniform(size=(100, 1))
+    template = _template(np.where(X[:, 0] > 0.85, 0.1, 1.0), X)
+    lie = minority(template, rng, samples_too=True)
+    tree, samples = Tree.from_dict(lie["tree"]), lie["samples"]
+    assert set(np.asarray(tree.classes)[samples["y"]].tolist()) == {1.0}  # every sample says 1.0
+    assert tree.reads(samples["x"], samples["y"]) == 100
+    assert tree.contradicted(samples["x"], samples["y"]) == 0  # what the leaf check cannot see
