@@ -54,7 +54,9 @@ _UNSEEN = -1  # a witness an origin's claims never met
 LEAF_SLACK = 0.05
 #: an origin's claims that met ``KIND_PROOF`` witnesses or more of one kind of ground (the
 #: witnesses' own label) must agree at ``KIND_FLOOR`` of them, counting one more that did and one
-#: more that did not; see :class:`Reputation`
+#: more that did not. At the end of honest runs (bands with 2 and 32 robots, islands and bands
+#: with 3), 1 origin of 85 fell below it at its worst kind; the same senders' trees made to lie
+#: where few of their samples are, relabelled to match (the rogue's minority-relabelled), 79
 KIND_PROOF = 3
 KIND_FLOOR = 0.4
 
