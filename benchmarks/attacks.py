@@ -6,11 +6,11 @@ each run set beside the same seed without the rogue.
         [--rates 1,10] [--attacks passable,walls,...] [--out runs/attacks] [--config FILE]
 
 Per run: each honest robot's last-goal time and final belief accuracy (with the rogue / without),
-the worst change over the three (target: time within 10%, accuracy within 2 points), the trees
-the honest robots took in from the rogue and adopted, and the drop counters against what the
-rogue sent that every receiver must drop. Forging attacks stop 10 sim seconds before the first
-honest robot's last goal without the rogue, so that every one of their messages is in the
-robots' last counters; lies go on to the end.
+the largest change over the three, with its sign (target: time within 10%, accuracy within 2
+points), the trees the honest robots took in from the rogue and adopted, and the drop counters
+against what the rogue sent that every receiver must drop. Forging attacks stop 10 sim seconds
+before the first honest robot's last goal without the rogue, so that every one of their
+messages is in the robots' last counters; lies go on to the end.
 """
 
 from __future__ import annotations
@@ -38,9 +38,9 @@ def row(name: str, rate: float, honest: list[dict], attacked: list[dict], rogue:
     auth = "/".join(str(a["dropped_auth"]) for a in attacked)
     replay = "/".join(str(a["dropped_replay"]) for a in attacked)
     sent = f"{rogue['auth']} / {rogue['replay']}" if rogue and "auth" in rogue else "-"
-    ok = "yes" if change["time"] <= 0.10 and change["accuracy_points"] <= 2.0 else "NO"
+    ok = "yes" if abs(change["time"]) <= 0.10 and abs(change["accuracy_points"]) <= 2.0 else "NO"
     return (f"| {name} | {rate:g}x | {times} | {accuracy} | {change['time']:+.1%} | "
-            f"{change['accuracy_points']:.2f} | {ok} | {taken} | {auth} | {replay} | {sent} |")
+            f"{change['accuracy_points']:+.2f} | {ok} | {taken} | {auth} | {replay} | {sent} |")
 
 
 def main() -> None:

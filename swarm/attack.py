@@ -126,9 +126,10 @@ def summary(run_result: dict[str, Any], time_limit: float) -> list[dict[str, Any
 
 
 def compare(honest: list[dict[str, Any]], attacked: list[dict[str, Any]]) -> dict[str, float]:
-    """The worst change over the honest robots: last-goal time (relative) and accuracy (points)."""
-    time_change = max(abs(a["last_goal"] - h["last_goal"]) / h["last_goal"]
-                      for h, a in zip(honest, attacked, strict=True))  # fmt: skip
-    accuracy_change = max(abs(a["accuracy"] - h["accuracy"]) * 100
-                          for h, a in zip(honest, attacked, strict=True))  # fmt: skip
+    """The worst change over the honest robots, with its sign: the last-goal time change of
+    largest size (relative; + is later) and the accuracy change of largest size (points)."""
+    pairs = list(zip(honest, attacked, strict=True))
+    time_change = max(((a["last_goal"] - h["last_goal"]) / h["last_goal"] for h, a in pairs),
+                      key=abs)
+    accuracy_change = max(((a["accuracy"] - h["accuracy"]) * 100 for h, a in pairs), key=abs)
     return {"time": time_change, "accuracy_points": accuracy_change}
