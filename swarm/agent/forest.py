@@ -635,8 +635,7 @@ class EvolutionaryForest:
         near = d2[np.arange(nearest.size), nearest] <= radius**2
         slots = nearest[near]
         agree = self._recent.y[:n][slots] == said[near]
-        newest = self._recent.pos - 1
-        serials = self._n_seen - 1 - (newest - slots) % self._recent.size
+        serials = self._recent.serials(slots, self._n_seen - 1)
         witnesses, which = np.unique(serials, return_inverse=True)
         votes = np.bincount(which, weights=np.where(agree, 1.0, -1.0), minlength=witnesses.size)
         return witnesses.astype(np.int64), votes > 0
@@ -644,10 +643,7 @@ class EvolutionaryForest:
     def witness_labels(self, serials: np.ndarray) -> np.ndarray:
         """The labels (indices into :attr:`classes_`) of this learner's recent samples with these
         serials (as :meth:`claims` names them; they must still be in the ring)."""
-        newest = self._recent.pos - 1
-        slots = (newest - (self._n_seen - 1 - np.asarray(serials, dtype=np.int64))) \
-            % self._recent.size
-        return self._recent.y[slots].astype(np.int64)
+        return self._recent.y[self._recent.slots(serials, self._n_seen - 1)].astype(np.int64)
 
     def cull(self, origin: str) -> int:
         """Replace every tree of ``origin`` by a child of the fittest others (step 4, as if each

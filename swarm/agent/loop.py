@@ -541,8 +541,8 @@ class Agent:
         its trees too (:meth:`EvolutionaryForest.cull`)."""
         witnesses, agreed = (((), ()) if pair is None else
                              self.forest.claims(tree, *pair, radius=self.cfg.trust_radius))
-        kinds = self.forest.witness_labels(witnesses) if len(witnesses) else ()
-        refusal = self._trust.judge(origin, witnesses, agreed, kinds)
+        refusal = self._trust.judge(origin, witnesses, agreed,
+                                    self.forest.witness_labels(witnesses))
         if refusal == "untrusted":
             culled = self.forest.cull(origin)
             if culled:

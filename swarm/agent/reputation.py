@@ -98,14 +98,14 @@ class Reputation:
         return self._held(*self.counts(origin)) and self._holds_every_kind(origin)
 
     def _holds_every_kind(self, origin: str) -> bool:
-        verdicts = self._verdicts[origin]
-        kinds = self._kinds[: verdicts.size]
-        seen = (verdicts[: kinds.size] != _UNSEEN) & (kinds >= 0)
+        n = min(self._verdicts[origin].size, self._kinds.size)
+        verdicts, kinds = self._verdicts[origin][:n], self._kinds[:n]
+        seen = (verdicts != _UNSEEN) & (kinds >= 0)
         if not seen.any():
             return True
         kind = kinds[seen].astype(np.int64)
         met = np.bincount(kind)
-        agreed = np.bincount(kind, weights=verdicts[: kinds.size][seen] == 1)
+        agreed = np.bincount(kind, weights=verdicts[seen] == 1)
         judged = met >= KIND_PROOF
         return bool(((agreed[judged] + 1) / (met[judged] + 2) >= KIND_FLOOR).all())
 

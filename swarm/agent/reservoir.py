@@ -131,6 +131,15 @@ class RecentSamples:
     def add_features(self, n: int) -> None:
         self.X = np.concatenate([self.X, np.full((self.size, n), np.nan)], 1)
 
+    def serials(self, slots: np.ndarray, last: int) -> np.ndarray:
+        """The serials (how many samples were learned before each) of the samples in ``slots``,
+        ``last`` being the newest one's: a sample keeps its serial as the ring turns."""
+        return last - (self.pos - 1 - np.asarray(slots, dtype=np.int64)) % self.size
+
+    def slots(self, serials: np.ndarray, last: int) -> np.ndarray:
+        """Where the samples of these ``serials`` (still held) are in the ring."""
+        return (self.pos - 1 - (last - np.asarray(serials, dtype=np.int64))) % self.size
+
     def oldest_first(self) -> np.ndarray:
         """Indices of the samples held, oldest first."""
         return (self.pos + np.arange(self.n)) % self.n

@@ -243,14 +243,9 @@ def minority(template: dict[str, Any], rng: np.random.Generator,
     tree = _renewed(template, rng)
     x = np.asarray(template["samples"]["x"], dtype=np.float64)
     y = np.asarray(template["samples"]["y"], dtype=np.int64)
-    feature, threshold = np.asarray(tree["feature"]), np.asarray(tree["threshold"])
-    left, right = np.asarray(tree["left"]), np.asarray(tree["right"])
-    node = np.zeros(len(x), dtype=np.int64)
-    while (feature[node] >= 0).any():  # each sample down to its leaf
-        inner = feature[node] >= 0
-        f = feature[node[inner]]
-        go_left = x[inner, f] <= threshold[node[inner]]
-        node[inner] = np.where(go_left, left[node[inner]], right[node[inner]])
+    from swarm.agent.tree import Tree  # here: its kernels cost every other attack's start 0.4 s
+
+    node = Tree.from_dict(tree).apply(x)  # each sample's leaf (the dict's node numbering)
     common = int(np.bincount(y, minlength=len(tree["classes"])).argmax())
     counts = np.asarray(tree["counts"], dtype=np.float64).copy()
     lying = [leaf for leaf in np.unique(node)
