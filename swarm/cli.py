@@ -149,6 +149,8 @@ def _run_options() -> argparse.ArgumentParser:
                         "trees of peers within this range when sent (default: unlimited)")
     common.add_argument("--message-loss", type=float, metavar="P", help="share of heard "
                         "bundles lost, drawn from the seed (default 0)")
+    common.add_argument("--fanout", type=int, metavar="K", help="peers each tree bundle is "
+                        "sent to, in turn round the swarm (default 8; 0: every peer)")
     common.add_argument("--quiet", action="store_true", help="no progress output")
     return common
 
@@ -162,7 +164,7 @@ def _sections(args: argparse.Namespace) -> dict:
         sections["agent"] = sections["agent"].replace(
             map=args.map, mode=args.mode, seed=args.seed, time_limit=args.time_limit,
             pace=getattr(args, "pace", None), robot=getattr(args, "robot", None),
-            comm_range=args.comm_range, message_loss=args.message_loss)
+            comm_range=args.comm_range, message_loss=args.message_loss, fanout=args.fanout)
         launch = {k: getattr(args, k, None) for k in ("robots", "swarm_id", "out", "rerun")}
         sections["launch"] = sections["launch"].replace(**launch)
     except config.ConfigError as exc:
@@ -443,6 +445,7 @@ def _run_launch(args: argparse.Namespace) -> int:
                   "time_limit": cfg.time_limit, "pace": cfg.pace or None,
                   "config": args.config, "resume": args.resume,
                   "comm_range": args.comm_range, "message_loss": args.message_loss,
+                  "fanout": args.fanout,
                   "recording_id": f"{run.swarm_id}-{cfg.seed}"}
     if not args.quiet:
         print(f"launching {run.robots} robots on {cfg.map} in {cfg.mode} mode, seed {cfg.seed}; "

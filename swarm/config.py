@@ -179,6 +179,8 @@ class AgentConfig(_Section):
     # the radio between robots (swarm.agent.radio)
     comm_range: float = math.inf       # metres within which a peer's bundle is heard (inf: all)
     message_loss: float = 0.0          # share of heard bundles lost, drawn from the seed
+    fanout: int = 8                    # peers each bundle is sent to, in turn (0: all; all at
+    #                                    N <= fanout + 1): what a robot hears stays flat in N
     # what it reports
     progress_period: float = 10.0      # sim seconds between progress lines
     forest_log_period: float = 1.0     # sim seconds between forest statistics logged to rerun
@@ -221,6 +223,8 @@ class AgentConfig(_Section):
                               f"got {self.comm_range!r}")
         if not 0 <= self.message_loss <= 1:
             raise ConfigError(f"agent.message_loss: must be in [0, 1], got {self.message_loss!r}")
+        if self.fanout < 0:
+            raise ConfigError(f"agent.fanout: must be 0 (every peer) or more, got {self.fanout}")
         _check_forest(self.forest_params(), self.forest)
 
 

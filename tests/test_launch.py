@@ -66,6 +66,19 @@ class Launch:
             self.proc.wait(timeout=10)
 
 
+@contextlib.contextmanager
+def busy(processes: int):
+    """``processes`` busy loops beside the block, killed by pid after it."""
+    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+               for _ in range(processes)]
+    try:
+        yield
+    finally:
+        for burner in burners:
+            burner.kill()
+            burner.wait(timeout=10)
+
+
 @pytest.fixture
 def launches():
     started: list[Launch] = []
@@ -251,16 +264,10 @@ def test_an_exchange_run_repeats_exactly_with_its_seed_even_under_load(tmp_path,
     here by pid), so the agents run at other speeds and messages arrive at other moments."""
     outcomes = []
     for k in range(2):
-        burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
-                   for _ in range(2 * k)]
-        try:
+        with busy(2 * k):
             run = launches(tmp_path / f"run{k}", "-n", "3", "--map", "islands", "--mode",
                            "exchange", "--seed", "3", "--time-limit", "50")  # first trees 36-42 s
             code, _, err = run.wait()
-        finally:
-            for burner in burners:
-                burner.kill()
-                burner.wait(timeout=10)
         assert code == 0, err
         outcomes.append({r: (rec["goal_times"], rec["distance"], rec["samples"],
                              rec["trees_adopted"], rec["accuracy"],
@@ -371,3 +378,32 @@ def test_a_limited_lossy_radio_hears_near_peers_and_repeats_with_its_seed(tmp_pa
              for v in ("heard", "out_of_range", "lost")}
     assert all(total.values()), total
     assert sum(rec["trees_received"] for rec in runs[0].values()) == total["heard"]
+
+
+@pytest.mark.timeout(900)
+def test_with_a_fanout_of_one_each_robot_hears_every_peer_in_turn_and_repeats_with_its_seed(
+        tmp_path, launches):
+    """Five robots, each bundle sent to one peer, the next round the ring at every share
+    instant, run twice (the second time beside two busy processes): each robot takes one
+    bundle an instant, from every other robot in turn, and both runs give the same records."""
+    runs = []
+    for k in range(2):
+        with busy(2 * k):
+            run = launches(tmp_path / f"run{k}", "-n", "5", "--map", "bands", "--mode",
+                           "exchange", "--seed", "2", "--time-limit", "30", "--fanout", "1")
+            code, _, err = run.wait(timeout=600)
+        assert code == 0, err
+        runs.append(run.records())
+    wall = ("wall_time", "adoptions", "network", "peers", "max_lag")  # timing, not results
+    same = [{r: {k: v for k, v in rec.items() if k not in wall} for r, rec in run.items()}
+            for run in runs]
+    assert same[0] == same[1]
+    for robot, record in runs[0].items():
+        assert record["radio"]["fanout"] == 1 and record["determinism"]["kept"], robot
+        assert record["max_lag"] <= AgentConfig().lag_bound + 1e-9
+        senders = {peer: seen["received"] for peer, seen in record["peers"].items()}
+        assert set(senders) == {f"robot{i}" for i in range(5)} - {f"robot{robot}"}, senders
+        assert all(senders.values()), senders  # every peer heard, each in its turn
+        bundles = record["radio"]["heard"] + record["radio"]["not_sent_here"]
+        assert bundles <= (30 / AgentConfig().share_period + 4) * AgentConfig().share_trees, (
+            record["radio"])  # one bundle an instant

@@ -33,9 +33,16 @@ class Gossip(Protocol):
     agent_id: str
 
     def publish_trees(self, offers: list[dict[str, Any]], sim_time: float,
-                      at: tuple[float, float] | None = None) -> None:
-        """Send this agent's fittest trees, from where it is (``at``), to every peer (kept for
-        late joiners' queries). The bundle tells them ``sim_time`` as a clock tick would."""
+                      at: tuple[float, float] | None = None, to: list[str] | None = None) -> None:
+        """Send this agent's fittest trees, from where it is (``at``), to the members ``to``
+        (None: every peer; kept for late joiners' queries). The bundle tells them ``sim_time``
+        as a clock tick would."""
+
+    def roster(self) -> list[str]:
+        """Every member of the swarm (this agent too), sorted."""
+
+    def expect_bundles(self, sent_here: Callable[[str, float], bool]) -> None:
+        """Which peers' bundles are sent to this agent: ``sent_here(sender, sim_time)``."""
 
     def take_trees(self) -> list[dict[str, Any]]:
         """Tree offers decoded and validated since the last call, oldest first."""
@@ -78,8 +85,12 @@ class Lockstep:
     back until its clock is within ``lag_bound`` again, and the run has lost its determinism
     (:attr:`events` say which peer, when and why). A peer first heard more than ``lag_bound``
     behind (one that came back) is released the same way, so that it catches up without
-    stalling the others. ``on_change(peer, "joined" | "left", t)`` hears of every change of
-    membership; ``stopped()`` ends any wait.
+    stalling the others. ``holds(peer, t)`` says whether it holds to ``peer`` at the share
+    instant ``t``, and after it until the next: with a fan-out, only the peers whose bundle of
+    that instant comes to it (a peer whose bundle went elsewhere has nothing this robot must
+    wait for; before its first share instant a robot holds to every peer).
+    ``on_change(peer, "joined" | "left", t)`` hears of every change of membership;
+    ``stopped()`` ends any wait.
     """
 
     def __init__(
@@ -91,6 +102,7 @@ class Lockstep:
         startup_grace: float = 0.0,
         on_change: Callable[[str, str, float], None] = lambda peer, change, t: None,
         stopped: Callable[[], bool] = lambda: False,
+        holds: Callable[[str, float], bool] = lambda peer, t: True,
     ) -> None:
         self.gossip = gossip
         self.lag_bound = lag_bound
@@ -100,24 +112,27 @@ class Lockstep:
         self._started: set[str] = set()  # peers whose clock moved since first heard
         self.on_change = on_change
         self.stopped = stopped
+        self.holds = holds
         self.members: set[str] = set()
-        self.max_lag = 0.0      # sim seconds it was ever ahead of the slowest peer held to
+        self.max_lag = 0.0      # sim seconds it ever stepped to ahead of the slowest peer held to
         self.events: list[dict[str, Any]] = []  # peers released and back, in order
         self._released: set[str] = set()
         self._moved: dict[str, tuple[float | None, float]] = {}  # peer: (clock, wall when set)
         self._polled = wallclock.monotonic()  # when it last looked at its peers' clocks
         self._next_tick = 0.0
+        self._met: float | None = None  # the share instant it last met its peers at
 
     def state(self) -> dict[str, Any]:
         """What a resumed robot takes up again (wall-clock watches start afresh)."""
         return {"members": sorted(self.members), "max_lag": self.max_lag,
-                "events": list(self.events), "next_tick": self._next_tick}
+                "events": list(self.events), "next_tick": self._next_tick, "met": self._met}
 
     def load_state(self, saved: dict[str, Any]) -> None:
         self.members = set(saved["members"])
         self.max_lag = float(saved["max_lag"])
         self.events = [dict(e) for e in saved["events"]]
         self._next_tick = float(saved["next_tick"])
+        self._met = saved.get("met")
 
     @property
     def deterministic(self) -> bool:
@@ -137,7 +152,7 @@ class Lockstep:
         if t >= self._next_tick:
             self._tick(t)
         ahead = t + step - self.lag_bound - EPSILON
-        self._wait_until(lambda clock: clock >= ahead, t)
+        self._wait_until(lambda clock: clock >= ahead, t, t + step, self._met)
 
     def meet(self, t: float, told: bool = False) -> None:
         """A share instant: tell the peers it is at ``t`` (unless ``told``: the bundle it just
@@ -146,7 +161,8 @@ class Lockstep:
             self._next_tick_after(t)
         else:
             self._tick(t)
-        self._wait_until(lambda clock: clock >= t - EPSILON, t)
+        self._met = t
+        self._wait_until(lambda clock: clock >= t - EPSILON, t, t, t)
 
     def _tick(self, t: float) -> None:
         """Publish the clock, and set the next tick on the ``clock_period`` grid after ``t``."""
@@ -157,15 +173,20 @@ class Lockstep:
         while self._next_tick <= t:
             self._next_tick += self.clock_period
 
-    def _wait_until(self, ready: Callable[[float], bool], t: float) -> None:
-        """Block until every peer held to has a clock that is ``ready``; a peer that leaves
-        or is released stops counting, and a member not heard yet holds it back (as 0).
+    def _wait_until(self, ready: Callable[[float], bool], t: float, to: float,
+                    instant: float | None) -> None:
+        """Block until every peer held to at share ``instant`` (None: every peer) has a clock
+        that is ``ready`` for the robot at ``t`` to step to ``to``; a peer that leaves or is
+        released stops counting, and a member not heard yet holds it back (as 0). (With a
+        fan-out, a clock counted may be instants old while it waits: how far ahead it got is
+        measured when it steps on.)
 
         While waiting it repeats its own clock (``t``), after ``RETICK_WALL`` and then backing
         off: a peer that joined or came back since the last tick would otherwise never hear it,
         and each would wait for the other."""
         retick = RETICK_WALL
-        next_tick = wallclock.monotonic() + retick
+        began = wallclock.monotonic()  # a peer held back for less than this wait is not late
+        next_tick = began + retick
         while True:
             clocks = self.gossip.peer_clocks()
             members = self.gossip.peers()
@@ -173,16 +194,17 @@ class Lockstep:
                 self._membership_changed(members, t)
             now = wallclock.monotonic()
             self._watch(clocks, t, now)
-            held = [p for p in sorted(members) if p not in self._released]
-            heard = [clocks[p] for p in held if p in clocks]
-            if heard:
-                self.max_lag = max(self.max_lag, t - min(heard))
+            held = [p for p in sorted(members) if p not in self._released
+                    and (instant is None or self.holds(p, instant))]
             waiting_for = [p for p in held if not ready(clocks.get(p, 0.0))]
             if not waiting_for or self.stopped():
+                heard = [clocks[p] for p in held if p in clocks]
+                if heard:
+                    self.max_lag = max(self.max_lag, to - min(heard))
                 return
             for peer in waiting_for:
                 grace = self.peer_grace if peer in self._started else self.startup_grace
-                if now - self._moved[peer][1] > grace:
+                if now - max(self._moved[peer][1], began) > grace:
                     self._release(peer, t, f"its clock stood at {clocks.get(peer)} for "
                                            f"{grace:g} wall s")
             if now >= next_tick:

@@ -25,7 +25,7 @@ from swarm.agent.controller import PathFollower, Recovery
 from swarm.agent.forest import ADOPTED, EvolutionaryForest
 from swarm.agent.gossip import Gossip, Lockstep
 from swarm.agent.planner import PLANNERS, cell_costs, route, with_clearance
-from swarm.agent.radio import VERDICTS, Radio
+from swarm.agent.radio import VERDICTS, Fanout, Radio
 from swarm.agent.reputation import Reputation
 from swarm.agent.telemetry import NullRecorder, Telemetry
 from swarm.agent.tree import Tree, TreeFormatError
@@ -152,17 +152,21 @@ class Agent:
         self._quota = AdoptionQuota(per_share=cfg.share_trees)
         self._trust = Reputation(cfg.trust_threshold, cfg.trust_proof)
         self._pending: list[dict[str, Any]] = []
-        self.radio = Radio(cfg.comm_range, cfg.message_loss, cfg.seed, self.id)
+        self.fanout = Fanout(cfg.fanout, self.gossip.roster() if self.gossip else [],
+                             cfg.share_period)
+        self.radio = Radio(cfg.comm_range, cfg.message_loss, cfg.seed, self.id, self.fanout)
         self._share_xy: dict[int, tuple[float, float]] = {}  # where it was at each share (ms)
         self.record.radio = {"comm_range": cfg.comm_range if math.isfinite(cfg.comm_range)
                              else None, "message_loss": cfg.message_loss,
+                             "fanout": cfg.fanout,
                              **dict.fromkeys(VERDICTS, 0)}
         if self.gossip is not None:
             self.gossip.skip_trees(self._seen_trees)
+            self.gossip.expect_bundles(self._sent_here)
         self.lockstep = None if self.gossip is None else Lockstep(
             self.gossip, cfg.lag_bound, cfg.clock_period, cfg.peer_grace,
             startup_grace=cfg.startup_wait, on_change=self._membership_changed,
-            stopped=lambda: self._stop)
+            stopped=lambda: self._stop, holds=self._sent_here)
 
     def _init_loop(self) -> None:
         """The loop's state: the goal, the next command, where it was, and its timers."""
@@ -476,9 +480,14 @@ class Agent:
                    "age": int(m.age), "samples": {"x": m.samples[0], "y": m.samples[1]}}
                   for m in self.forest.fittest(self.cfg.share_trees, origin="self")]
         if offers:
-            self.gossip.publish_trees(offers, t, at=self._xy)
+            self.gossip.publish_trees(offers, t, at=self._xy,
+                                      to=self.fanout.receivers(self.id, t))
             self.record.trees_sent += len(offers)
         return bool(offers)
+
+    def _sent_here(self, sender: str, t: float) -> bool:
+        """Whether ``sender``'s bundle of the share instant ``t`` comes here."""
+        return self.fanout.sends_to(sender, self.id, t)
 
     def _hears(self, offer: dict[str, Any]) -> bool:
         """Whether the radio heard the bundle of ``offer``: by where this robot was when it was

@@ -6,6 +6,8 @@
 'swarm/demo/alive/*'
 >>> Keys.agent_of("swarm/demo/pose/r2")
 'r2'
+>>> Keys("demo", "r1").to("r2", "trees"), Keys("demo", "r2").inbox("trees")
+('swarm/demo/to/r2/trees/r1', 'swarm/demo/to/r2/trees/*')
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ CHANNELS = ("trees", "pose", "clock", "bye")
 TREES = "trees"
 ALIVE = "alive"  # liveliness tokens (membership)
 BEST = "best"  # queryables answering with the agent's current best bundle
+TO = "to"  # swarm/<swarm_id>/to/<receiver>/<channel>/<sender>: sent to one member only
 
 MAX_ID_LEN = 64
 _FORBIDDEN = set("*$/#?")
@@ -75,6 +78,14 @@ class Keys:
     def all_of(self, channel: str) -> str:
         """Wildcard over every agent's key on ``channel``."""
         return f"{self.prefix}/{channel}/*"
+
+    def to(self, receiver: str, channel: str) -> str:
+        """This agent's key on ``channel`` for a message to ``receiver`` alone."""
+        return f"{self.prefix}/{TO}/{validate_id(receiver, 'agent_id')}/{channel}/{self.agent_id}"
+
+    def inbox(self, channel: str) -> str:
+        """Wildcard over every agent's messages on ``channel`` to this agent alone."""
+        return f"{self.prefix}/{TO}/{self.agent_id}/{channel}/*"
 
     @property
     def trees(self) -> str:

@@ -2,8 +2,10 @@
 
 Per agent ``A`` of swarm ``S`` (see :mod:`swarm.exchange.keys`):
 
-- puts tree bundles on ``swarm/S/trees/A``, poses on ``swarm/S/pose/A``, clock ticks on
-  ``swarm/S/clock/A`` and a goodbye on ``swarm/S/bye/A``; subscribes to ``swarm/S/<channel>/*``;
+- puts tree bundles on ``swarm/S/trees/A`` (or, where the agent names the receivers, on
+  ``swarm/S/to/R/trees/A`` for each receiver ``R``), poses on ``swarm/S/pose/A``, clock ticks on
+  ``swarm/S/clock/A`` and a goodbye on ``swarm/S/bye/A``; subscribes to ``swarm/S/<channel>/*``
+  and ``swarm/S/to/A/trees/*``;
 - holds the liveliness token ``swarm/S/alive/A`` and watches ``swarm/S/alive/*`` (with history)
   for membership: a peer joins once its token is there *and* a message signed by it has been
   verified (a token carries no signature: anyone can declare one under any id), and leaves when
@@ -11,9 +13,10 @@ Per agent ``A`` of swarm ``S`` (see :mod:`swarm.exchange.keys`):
   appears the mesh repeats its own clock, so that the newcomer hears a signed message at once;
 - names in each clock tick the sim time of its own latest tree bundle, and counts a peer's tick
   only once it holds the bundle that tick names: a peer's clock past a share instant then means
-  its bundle of that instant is here, whatever overtook what on the way; a bundle is a tick of
-  its own sim time too (a sender need not tick at the instant it shares): one that is ahead of
-  the clock counted moves it;
+  its bundle of that instant is here, whatever overtook what on the way (a bundle the agent
+  says was not sent here is not waited for); a bundle is a tick of its own sim time too (a
+  sender need not tick at the instant it shares): one that is ahead of the clock counted moves
+  it;
 - answers queries on ``swarm/S/best/A`` with its last bundle, and queries ``swarm/S/best/*`` at
   start and ``swarm/S/best/P`` whenever a peer P joins, so that a late joiner catches up at once.
 
@@ -44,7 +47,7 @@ import math
 import threading
 import time
 from collections import Counter, deque
-from collections.abc import Container
+from collections.abc import Callable, Container
 from typing import Any
 
 import zenoh
@@ -127,6 +130,8 @@ class Mesh:
         self._bundles: deque[tuple[str, str, bytes]] = deque()  # raw, decoded in take_trees
         self._offers: list[dict[str, Any]] = []
         self._known: Container[str] = frozenset()  # keys of trees the agent has judged
+        self._sent_here: Callable[[str, float], bool] = lambda sender, sim_time: True
+        self._to: dict[str, zenoh.Publisher] = {}  # a publisher per receiver addressed
         self._warned: set[tuple[str, str]] = set()
         self._closed = False
         self._busy = dict.fromkeys(BUSY, 0.0)
@@ -159,6 +164,8 @@ class Mesh:
             )
             for channel in CHANNELS
         ]
+        self._subscribers.append(session.declare_subscriber(
+            keys.inbox(TREES), self._on_sample, allowed_origin=zenoh.Locality.REMOTE))
         self._queryable = session.declare_queryable(keys.best, self._on_query, complete=True)
         liveliness = session.liveliness()
         self._alive_sub = liveliness.declare_subscriber(
@@ -350,8 +357,10 @@ class Mesh:
             self._clocks[sender] = sim_time
 
     def _tick(self, sender: str, sim_time: float, bundle: float | None) -> None:
-        """A clock tick counts once the bundle it names is held; until then the newest waits."""
-        if bundle is None or bundle <= self._held.get(sender, -math.inf):
+        """A clock tick counts once the bundle it names is held (or if that bundle was not sent
+        here); until then the newest waits."""
+        if (bundle is None or bundle <= self._held.get(sender, -math.inf)
+                or not self._sent_here(sender, bundle)):
             self._unheld.pop(sender, None)
             self._clocks[sender] = sim_time
         else:
@@ -373,6 +382,17 @@ class Mesh:
         if not self._closed:
             self._publishers[channel].put(data)
 
+    def _put_to(self, receiver: str, data: bytes) -> None:
+        """A bundle to ``receiver`` alone (one publisher each, declared the first time)."""
+        if self._closed:
+            return
+        publisher = self._to.get(receiver)
+        if publisher is None:
+            publisher = self._to[receiver] = self._session.declare_publisher(
+                self.keys.to(receiver, TREES),
+                congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+        publisher.put(data)
+
     # ------------------------------------------------------------------------------ the interface
 
     @property
@@ -387,16 +407,28 @@ class Mesh:
 
     @_timed("send")
     def publish_trees(self, offers: list[dict[str, Any]], sim_time: float,
-                      at: tuple[float, float] | None = None) -> None:
-        """Send ``offers`` as one bundle, sent from ``at`` (x, y), to every peer and keep it for
-        late joiners' queries."""
+                      at: tuple[float, float] | None = None, to: list[str] | None = None) -> None:
+        """Send ``offers`` as one bundle, sent from ``at`` (x, y), to the members ``to`` (None:
+        every peer) and keep it for late joiners' queries."""
         if not offers:
             return
         data = codec.encode_trees(self.agent_id, self._next_seq(), sim_time, offers, self._sign,
                                   at)
         self._best = data
         self._best_time = self._sim_time = sim_time
-        self._put("trees", data)
+        if to is None:
+            self._put("trees", data)
+        for receiver in to or ():
+            self._put_to(receiver, data)
+
+    def roster(self) -> list[str]:
+        """Every member the roster names (this agent too), sorted."""
+        return sorted(self._roster.members)
+
+    def expect_bundles(self, sent_here: Callable[[str, float], bool]) -> None:
+        """``sent_here(sender, sim_time)`` says whether ``sender``'s bundle of ``sim_time`` is
+        sent to this agent: a clock that names one that is not counts without it."""
+        self._sent_here = sent_here
 
     def take_trees(self) -> list[dict[str, Any]]:
         """Offers received since the last call, oldest first; each has ``sender``, ``sim_time``

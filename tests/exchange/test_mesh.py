@@ -295,3 +295,37 @@ def test_a_bundle_is_a_tick_of_its_own_time_and_an_older_one_moves_no_clock():
             taken = a.take_trees()
             time.sleep(0.01)
         assert [o["sim_time"] for o in taken] == [4.0] and a.peer_clocks() == {"b": 6.0}
+
+
+def test_a_bundle_sent_to_some_members_reaches_only_them_and_the_others_count_its_tick():
+    """The fan-out: b's bundle goes to a alone; c, told that it is not sent to it, counts the
+    clock that names it at once instead of waiting for a bundle that never comes."""
+    plan = local_endpoints(3)
+    configs = [MeshConfig(swarm_id="fanout", agent_id=i, listen=[p.listen], connect=p.connect)
+               for i, p in zip("abc", plan, strict=True)]  # fmt: skip
+    roster, keys = generate("abc")
+    with contextlib.ExitStack() as stack:
+        a, b, c = (stack.enter_context(Mesh(cfg, keys[cfg.agent_id], roster)) for cfg in configs)
+        assert b.roster() == ["a", "b", "c"]
+        deadline = time.monotonic() + 10
+        for mesh in (a, b, c):
+            mesh.publish_clock(0.0)
+        while [m.peers() for m in (a, b, c)] != [{"b", "c"}, {"a", "c"}, {"a", "b"}]:
+            assert time.monotonic() < deadline, "the three never met"
+            time.sleep(0.01)
+        # c's catch-up queries (sent as it met each peer) reach b before a clock c sends after
+        # them (one link, in order): once b counts that clock, no reply can carry what b sends
+        c.peers()
+        c.publish_clock(0.5)
+        while b.peer_clocks().get("c") != 0.5:
+            assert time.monotonic() < deadline, "b never heard c's clock"
+            time.sleep(0.01)
+        c.expect_bundles(lambda sender, sim_time: sender != "b")
+        offers = random_offers(np.random.default_rng(0), n_trees=1, n_nodes=5, origin="b")
+        b.publish_trees(offers, 2.0, to=["a"])
+        b.publish_clock(2.5)  # names the bundle of 2.0
+        while not (a.peer_clocks().get("b") == c.peer_clocks().get("b") == 2.5):
+            assert time.monotonic() < deadline, (a.peer_clocks(), c.peer_clocks())
+            time.sleep(0.01)
+        assert [o["sim_time"] for o in a.take_trees()] == [2.0]
+        assert c.take_trees() == []
