@@ -150,7 +150,7 @@ def _run_options() -> argparse.ArgumentParser:
     common.add_argument("--message-loss", type=float, metavar="P", help="share of heard "
                         "bundles lost, drawn from the seed (default 0)")
     common.add_argument("--fanout", type=int, metavar="K", help="peers each tree bundle is "
-                        "sent to, in turn round the swarm (default 8; 0: every peer)")
+                        "sent to, in turn round the swarm (default 4; 0: every peer)")
     common.add_argument("--quiet", action="store_true", help="no progress output")
     return common
 

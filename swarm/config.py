@@ -179,7 +179,7 @@ class AgentConfig(_Section):
     # the radio between robots (swarm.agent.radio)
     comm_range: float = math.inf       # metres within which a peer's bundle is heard (inf: all)
     message_loss: float = 0.0          # share of heard bundles lost, drawn from the seed
-    fanout: int = 8                    # peers each bundle is sent to, in turn (0: all; all at
+    fanout: int = 4                    # peers each bundle is sent to, in turn (0: all; all at
     #                                    N <= fanout + 1): what a robot hears stays flat in N
     # what it reports
     progress_period: float = 10.0      # sim seconds between progress lines

@@ -18,6 +18,8 @@ import time as wallclock
 from collections.abc import Callable, Container
 from typing import Any, Protocol
 
+from swarm.agent.radio import Fanout
+
 RETICK_WALL = 1.0  # wall seconds before its first repeat of its clock while it waits (a safety
 #                    net: the mesh answers a newcomer's token with its clock at once); each
 #                    later repeat of the same wait comes twice as long after, at most
@@ -51,8 +53,8 @@ class Gossip(Protocol):
         """Trees whose keys are in ``keys`` (a container the agent keeps adding to) need not be
         decoded: the agent has judged them already."""
 
-    def publish_clock(self, sim_time: float) -> None:
-        """Tell peers how far this agent's simulation has run."""
+    def publish_clock(self, sim_time: float, to: list[str] | None = None) -> None:
+        """Tell the members ``to`` (None: every peer) how far this agent's simulation has run."""
 
     def peer_clocks(self) -> dict[str, float]:
         """Last sim time heard from each *live* peer (a peer that left is not in it)."""
@@ -85,10 +87,12 @@ class Lockstep:
     back until its clock is within ``lag_bound`` again, and the run has lost its determinism
     (:attr:`events` say which peer, when and why). A peer first heard more than ``lag_bound``
     behind (one that came back) is released the same way, so that it catches up without
-    stalling the others. ``holds(peer, t)`` says whether it holds to ``peer`` at the share
-    instant ``t``, and after it until the next: with a fan-out, only the peers whose bundle of
-    that instant comes to it (a peer whose bundle went elsewhere has nothing this robot must
-    wait for; before its first share instant a robot holds to every peer).
+    stalling the others. With a ``fanout``, from a share instant until the next it holds only
+    to the peers whose bundle of that instant comes to it (a peer whose bundle went elsewhere
+    has nothing this robot must wait for; before its first share instant it holds to every
+    peer), and sends its clock only to those its own bundle of the instant goes to. The step
+    into the next instant waits for no one: those peers have moved on to send to others, and
+    the meeting at the instant waits for the peers whose bundles of it come here.
     ``on_change(peer, "joined" | "left", t)`` hears of every change of membership;
     ``stopped()`` ends any wait.
     """
@@ -102,7 +106,7 @@ class Lockstep:
         startup_grace: float = 0.0,
         on_change: Callable[[str, str, float], None] = lambda peer, change, t: None,
         stopped: Callable[[], bool] = lambda: False,
-        holds: Callable[[str, float], bool] = lambda peer, t: True,
+        fanout: Fanout | None = None,
     ) -> None:
         self.gossip = gossip
         self.lag_bound = lag_bound
@@ -112,7 +116,7 @@ class Lockstep:
         self._started: set[str] = set()  # peers whose clock moved since first heard
         self.on_change = on_change
         self.stopped = stopped
-        self.holds = holds
+        self.fanout = fanout
         self.members: set[str] = set()
         self.max_lag = 0.0      # sim seconds it ever stepped to ahead of the slowest peer held to
         self.events: list[dict[str, Any]] = []  # peers released and back, in order
@@ -151,23 +155,40 @@ class Lockstep:
         take it more than ``lag_bound`` ahead of the slowest peer held to."""
         if t >= self._next_tick:
             self._tick(t)
+        if self._limited and self.fanout.instant(t + step) > self.fanout.instant(self._met):
+            return  # into the next share instant: meet() there waits for that instant's senders
         ahead = t + step - self.lag_bound - EPSILON
         self._wait_until(lambda clock: clock >= ahead, t, t + step, self._met)
 
     def meet(self, t: float, told: bool = False) -> None:
         """A share instant: tell the peers it is at ``t`` (unless ``told``: the bundle it just
         sent at ``t`` said so) and wait until every one held is."""
+        self._met = t
         if told:
             self._next_tick_after(t)
         else:
             self._tick(t)
-        self._met = t
         self._wait_until(lambda clock: clock >= t - EPSILON, t, t, t)
 
     def _tick(self, t: float) -> None:
         """Publish the clock, and set the next tick on the ``clock_period`` grid after ``t``."""
-        self.gossip.publish_clock(t)
+        self._publish_clock(t)
         self._next_tick_after(t)
+
+    @property
+    def _limited(self) -> bool:
+        """Whether it holds to some peers only: a fan-out that limits, and an instant met."""
+        return self.fanout is not None and self.fanout.limits and self._met is not None
+
+    def _publish_clock(self, t: float) -> None:
+        """To the peers that hold to it (every one, without a fan-out or before it first met)."""
+        self.gossip.publish_clock(
+            t, to=self.fanout.receivers(self.gossip.agent_id, self._met) if self._limited
+            else None)
+
+    def _holds(self, peer: str, instant: float | None) -> bool:
+        return (instant is None or not self._limited
+                or self.fanout.sends_to(peer, self.gossip.agent_id, instant))
 
     def _next_tick_after(self, t: float) -> None:
         while self._next_tick <= t:
@@ -195,7 +216,7 @@ class Lockstep:
             now = wallclock.monotonic()
             self._watch(clocks, t, now)
             held = [p for p in sorted(members) if p not in self._released
-                    and (instant is None or self.holds(p, instant))]
+                    and self._holds(p, instant)]
             waiting_for = [p for p in held if not ready(clocks.get(p, 0.0))]
             if not waiting_for or self.stopped():
                 heard = [clocks[p] for p in held if p in clocks]
@@ -208,7 +229,7 @@ class Lockstep:
                     self._release(peer, t, f"its clock stood at {clocks.get(peer)} for "
                                            f"{grace:g} wall s")
             if now >= next_tick:
-                self.gossip.publish_clock(t)
+                self._publish_clock(t)
                 retick = min(2 * retick, RETICK_MAX)
                 next_tick = now + retick
             # woken by a message, not a poll (32 robots that slept 0.5 ms a look starved

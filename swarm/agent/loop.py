@@ -166,7 +166,7 @@ class Agent:
         self.lockstep = None if self.gossip is None else Lockstep(
             self.gossip, cfg.lag_bound, cfg.clock_period, cfg.peer_grace,
             startup_grace=cfg.startup_wait, on_change=self._membership_changed,
-            stopped=lambda: self._stop, holds=self._sent_here)
+            stopped=lambda: self._stop, fanout=self.fanout)
 
     def _init_loop(self) -> None:
         """The loop's state: the goal, the next command, where it was, and its timers."""

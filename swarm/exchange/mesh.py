@@ -4,13 +4,14 @@ Per agent ``A`` of swarm ``S`` (see :mod:`swarm.exchange.keys`):
 
 - puts tree bundles on ``swarm/S/trees/A`` (or, where the agent names the receivers, on
   ``swarm/S/to/R/trees/A`` for each receiver ``R``), poses on ``swarm/S/pose/A``, clock ticks on
-  ``swarm/S/clock/A`` and a goodbye on ``swarm/S/bye/A``; subscribes to ``swarm/S/<channel>/*``
-  and ``swarm/S/to/A/trees/*``;
+  ``swarm/S/clock/A`` (or ``swarm/S/to/R/clock/A``) and a goodbye on ``swarm/S/bye/A``;
+  subscribes to ``swarm/S/<channel>/*`` and ``swarm/S/to/A/{trees,clock}/*``;
 - holds the liveliness token ``swarm/S/alive/A`` and watches ``swarm/S/alive/*`` (with history)
   for membership: a peer joins once its token is there *and* a message signed by it has been
   verified (a token carries no signature: anyone can declare one under any id), and leaves when
   its token goes (killed processes included) or when it says a signed goodbye; when a token
-  appears the mesh repeats its own clock, so that the newcomer hears a signed message at once;
+  appears the mesh sends its own clock to the newcomer, so that it hears a signed message at
+  once;
 - names in each clock tick the sim time of its own latest tree bundle, and counts a peer's tick
   only once it holds the bundle that tick names: a peer's clock past a share instant then means
   its bundle of that instant is here, whatever overtook what on the way (a bundle the agent
@@ -59,6 +60,9 @@ from swarm.exchange.credentials import Identity, Roster
 from swarm.exchange.freshness import Freshness
 from swarm.exchange.inbox import Inbox
 from swarm.exchange.keys import ALIVE, BEST, CHANNELS, TREES, Keys
+
+#: channels a message may also travel on to one member alone (``swarm/S/to/R/<channel>/A``)
+ADDRESSED = (TREES, "clock")
 
 __all__ = ["Mesh", "MeshConfig", "LocalEndpoints", "local_endpoints"]
 
@@ -119,7 +123,7 @@ class Mesh:
         self._tokens: set[str] = set()  # liveliness tokens present (anyone can declare one)
         self._vouched: set[str] = set()  # signed a verified message since it last left
         self._members: set[str] = set()  # both: the peers
-        self._announce = False
+        self._announce: set[str] = set()  # newcomers (a token appeared) to send our clock to
         self._events: deque[tuple[str, str]] = deque(maxlen=MAX_EVENTS)
         self._to_query: list[str] = []
         self._clocks: dict[str, float] = {}
@@ -131,7 +135,7 @@ class Mesh:
         self._offers: list[dict[str, Any]] = []
         self._known: Container[str] = frozenset()  # keys of trees the agent has judged
         self._sent_here: Callable[[str, float], bool] = lambda sender, sim_time: True
-        self._to: dict[str, zenoh.Publisher] = {}  # a publisher per receiver addressed
+        self._to: dict[tuple[str, str], zenoh.Publisher] = {}  # per (receiver, channel)
         self._warned: set[tuple[str, str]] = set()
         self._closed = False
         self._busy = dict.fromkeys(BUSY, 0.0)
@@ -164,8 +168,11 @@ class Mesh:
             )
             for channel in CHANNELS
         ]
-        self._subscribers.append(session.declare_subscriber(
-            keys.inbox(TREES), self._on_sample, allowed_origin=zenoh.Locality.REMOTE))
+        self._subscribers += [
+            session.declare_subscriber(
+                keys.inbox(channel), self._on_sample, allowed_origin=zenoh.Locality.REMOTE)
+            for channel in ADDRESSED
+        ]
         self._queryable = session.declare_queryable(keys.best, self._on_query, complete=True)
         liveliness = session.liveliness()
         self._alive_sub = liveliness.declare_subscriber(
@@ -222,7 +229,7 @@ class Mesh:
                 if agent in self._vouched:
                     self._join(agent)
                 else:
-                    self._announce = True  # our signed clock, so that it can count us
+                    self._announce.add(agent)  # our signed clock, so that it can count us
         else:
             with self._lock:
                 self._tokens.discard(agent)
@@ -267,9 +274,9 @@ class Mesh:
             return
         with self._lock:
             joined, self._to_query = self._to_query, []
-            announce, self._announce = self._announce, False
+            announce, self._announce = self._announce, set()
         if announce:
-            self.publish_clock(self._sim_time)
+            self.publish_clock(self._sim_time, to=sorted(announce))
         for agent in joined:
             self._query(self.keys.of(BEST, agent))
         for channel, sender, data in self._inbox.drain():
@@ -378,20 +385,20 @@ class Mesh:
     def _sign(self, body: bytes) -> bytes:
         return self._identity.sign(self._context + body)
 
-    def _put(self, channel: str, data: bytes) -> None:
-        if not self._closed:
-            self._publishers[channel].put(data)
-
-    def _put_to(self, receiver: str, data: bytes) -> None:
-        """A bundle to ``receiver`` alone (one publisher each, declared the first time)."""
+    def _send(self, channel: str, data: bytes, to: list[str] | None) -> None:
+        """Put on our key of ``channel`` (None: to every peer) or to each member of ``to``
+        alone (a publisher each, declared the first time)."""
         if self._closed:
             return
-        publisher = self._to.get(receiver)
-        if publisher is None:
-            publisher = self._to[receiver] = self._session.declare_publisher(
-                self.keys.to(receiver, TREES),
-                congestion_control=zenoh.CongestionControl.BLOCK, express=True)
-        publisher.put(data)
+        if to is None:
+            self._publishers[channel].put(data)
+        for receiver in to or ():
+            publisher = self._to.get((receiver, channel))
+            if publisher is None:
+                publisher = self._to[receiver, channel] = self._session.declare_publisher(
+                    self.keys.to(receiver, channel),
+                    congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+            publisher.put(data)
 
     # ------------------------------------------------------------------------------ the interface
 
@@ -416,10 +423,7 @@ class Mesh:
                                   at)
         self._best = data
         self._best_time = self._sim_time = sim_time
-        if to is None:
-            self._put("trees", data)
-        for receiver in to or ():
-            self._put_to(receiver, data)
+        self._send(TREES, data, to)
 
     def roster(self) -> list[str]:
         """Every member the roster names (this agent too), sorted."""
@@ -445,12 +449,13 @@ class Mesh:
         self._known = keys
 
     @_timed("send")
-    def publish_clock(self, sim_time: float) -> None:
+    def publish_clock(self, sim_time: float, to: list[str] | None = None) -> None:
+        """Tell the members ``to`` (None: every peer) that this agent's sim time is here."""
         self._sim_time = sim_time
         data = codec.encode_clock(
             self.agent_id, self._next_seq(), sim_time, self._sign, bundle=self._best_time
         )
-        self._put("clock", data)
+        self._send("clock", data, to)
 
     def peer_clocks(self) -> dict[str, float]:
         """Last sim time heard from each live peer (a tick that names a bundle not yet here
@@ -464,7 +469,7 @@ class Mesh:
     def publish_pose(self, sim_time: float, x: float, y: float, yaw: float) -> None:
         self._sim_time = sim_time
         data = codec.encode_pose(self.agent_id, self._next_seq(), sim_time, x, y, yaw, self._sign)
-        self._put("pose", data)
+        self._send("pose", data, None)
 
     def peer_poses(self) -> dict[str, tuple[float, float, float, float]]:
         """Last ``(sim_time, x, y, yaw)`` of each live peer."""

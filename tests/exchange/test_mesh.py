@@ -299,7 +299,8 @@ def test_a_bundle_is_a_tick_of_its_own_time_and_an_older_one_moves_no_clock():
 
 def test_a_bundle_sent_to_some_members_reaches_only_them_and_the_others_count_its_tick():
     """The fan-out: b's bundle goes to a alone; c, told that it is not sent to it, counts the
-    clock that names it at once instead of waiting for a bundle that never comes."""
+    clock that names it at once instead of waiting for a bundle that never comes; a clock to a
+    alone reaches a alone."""
     plan = local_endpoints(3)
     configs = [MeshConfig(swarm_id="fanout", agent_id=i, listen=[p.listen], connect=p.connect)
                for i, p in zip("abc", plan, strict=True)]  # fmt: skip
@@ -329,3 +330,9 @@ def test_a_bundle_sent_to_some_members_reaches_only_them_and_the_others_count_it
             time.sleep(0.01)
         assert [o["sim_time"] for o in a.take_trees()] == [2.0]
         assert c.take_trees() == []
+        b.publish_clock(3.0, to=["a"])
+        b.publish_pose(3.0, 0.0, 0.0, 0.0)  # to every peer, after the clock
+        while not ("b" in a.peer_poses() and "b" in c.peer_poses()):
+            assert time.monotonic() < deadline, "the pose never came"
+            time.sleep(0.01)
+        assert a.peer_clocks()["b"] == 3.0 and c.peer_clocks()["b"] == 2.5
