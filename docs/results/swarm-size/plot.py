@@ -40,21 +40,27 @@ def mean_ci(values: list[float]) -> tuple[float, float]:
 
 
 def load() -> dict[str, dict[int, dict]]:
+    """Per series and N, the robots of all its trials pooled (exploration time: the mean of
+    the trials')."""
     limit = json.loads((HERE / "protocol.json").read_text())["time_limit"]
     out: dict[str, dict[int, dict]] = {}
     for name, file, mode, _ in SERIES:
         rows = [json.loads(line) for line in (HERE / file).read_text().splitlines() if line]
-        out[name] = {}
+        trials: dict[int, list[dict]] = {}
         for t in rows:
-            if t["mode"] != mode or t["status"] != "ok":
-                continue
-            times = robot_times(t, limit)
-            goals = [len(r["goal_times"]) for r in t["per_robot"]]
-            accuracy = [a[-1][1] for a in t["accuracy"] if a]
-            out[name][t["robots"]] = {
-                "exploration": t["exploration_time"], "robot_time": mean_ci(times),
-                "goals": mean_ci(goals), "accuracy": mean_ci(accuracy), "n": len(times),
-                "adopted": sum(r["trees_adopted"] for r in t["per_robot"]) / len(times)}
+            if t["mode"] == mode and t["status"] == "ok":
+                trials.setdefault(t["robots"], []).append(t)
+        out[name] = {}
+        for n, ts in trials.items():
+            times = [v for t in ts for v in robot_times(t, limit)]
+            goals = [len(r["goal_times"]) for t in ts for r in t["per_robot"]]
+            accuracy = [a[-1][1] for t in ts for a in t["accuracy"] if a]
+            out[name][n] = {
+                "exploration": sum(t["exploration_time"] for t in ts) / len(ts),
+                "robot_time": mean_ci(times), "goals": mean_ci(goals),
+                "accuracy": mean_ci(accuracy), "n": len(times), "trials": len(ts),
+                "adopted": sum(r["trees_adopted"] for t in ts for r in t["per_robot"])
+                / len(times)}
     return out
 
 
