@@ -18,7 +18,7 @@ import time as wallclock
 from collections.abc import Callable, Container
 from typing import Any, Protocol
 
-from swarm.agent.radio import Fanout
+from swarm.agent.radio import EPSILON, Fanout
 
 RETICK_WALL = 1.0  # wall seconds before its first repeat of its clock while it waits (a safety
 #                    net: the mesh answers a newcomer's token with its clock at once); each
@@ -26,7 +26,6 @@ RETICK_WALL = 1.0  # wall seconds before its first repeat of its clock while it 
 RETICK_MAX = 8.0  # wall seconds apart (at 64 robots, repeats once a second were most messages)
 LOOK_WALL = 0.01  # at most this many wall seconds between looks at the peers while it waits
 #                   with no message arriving (a peer's token going wakes no one)
-EPSILON = 1e-6  # sim seconds: sums of control periods that should meet differ in their last bits
 
 
 class Gossip(Protocol):
@@ -186,10 +185,6 @@ class Lockstep:
             t, to=self.fanout.receivers(self.gossip.agent_id, self._met) if self._limited
             else None)
 
-    def _holds(self, peer: str, instant: float | None) -> bool:
-        return (instant is None or not self._limited
-                or self.fanout.sends_to(peer, self.gossip.agent_id, instant))
-
     def _next_tick_after(self, t: float) -> None:
         while self._next_tick <= t:
             self._next_tick += self.clock_period
@@ -205,6 +200,8 @@ class Lockstep:
         While waiting it repeats its own clock (``t``), after ``RETICK_WALL`` and then backing
         off: a peer that joined or came back since the last tick would otherwise never hear it,
         and each would wait for the other."""
+        limited = instant is not None and self._limited
+        me = self.gossip.agent_id
         retick = RETICK_WALL
         began = wallclock.monotonic()  # a peer held back for less than this wait is not late
         next_tick = began + retick
@@ -216,7 +213,7 @@ class Lockstep:
             now = wallclock.monotonic()
             self._watch(clocks, t, now)
             held = [p for p in sorted(members) if p not in self._released
-                    and self._holds(p, instant)]
+                    and (not limited or self.fanout.sends_to(p, me, instant))]
             waiting_for = [p for p in held if not ready(clocks.get(p, 0.0))]
             if not waiting_for or self.stopped():
                 heard = [clocks[p] for p in held if p in clocks]

@@ -49,11 +49,8 @@ class Fanout:
         self.members = sorted(members)
         self.fanout, self.share_period = fanout, share_period
         self._index = {member: i for i, member in enumerate(self.members)}
-
-    @property
-    def limits(self) -> bool:
-        """Whether some bundles go to fewer than all the other members."""
-        return 0 < self.fanout < len(self.members) - 1
+        #: whether some bundles go to fewer than all the other members
+        self.limits = 0 < fanout < len(self.members) - 1
 
     def instant(self, sim_time: float) -> int:
         """The share instant of a bundle sent at ``sim_time`` (a robot shares at the first
