@@ -25,6 +25,7 @@ from typing import Any
 from urllib.parse import quote
 
 from swarm.agent.telemetry import APPLICATION_ID, MAP_LAYERS, SERIES, TIMELINE
+from swarm.exchange.config import free_ports
 from swarm.world.maps import Map
 
 RRD_MAGIC = b"RRF2"          # the first bytes of a rerun recording
@@ -112,12 +113,6 @@ def rerun_exe() -> str:
     return str(binary)
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @dataclass
 class Viewer:
     """A running rerun viewer: ``connect`` is where SDKs stream to, ``url`` what a browser opens
@@ -198,12 +193,11 @@ def start_viewer(files: Sequence[Path] = (), web: bool | None = None) -> Viewer:
 
 
 def _start(files: Sequence[Path], web: bool) -> Viewer:
-    grpc = free_port()
+    grpc, page = free_ports(2)
     connect = f"rerun+http://127.0.0.1:{grpc}/proxy"
     cmd = [rerun_exe(), "--bind", "127.0.0.1", "--port", str(grpc)]
     url = ""
     if web:
-        page = free_port()
         cmd += ["--serve-web", "--web-viewer-port", str(page)]
         url = f"http://127.0.0.1:{page}/?url={quote(connect, safe='')}"
     cmd += [str(f) for f in files]

@@ -153,9 +153,10 @@ def copy_of_stream(connect: str, path: Path) -> set[str]:
     stopped once the file stops growing; returns its entity paths and store kinds."""
     from rerun.chunk import RrdReader
 
-    from swarm.view import free_port, rerun_exe
+    from swarm.exchange.config import free_ports
+    from swarm.view import rerun_exe
 
-    copier = subprocess.Popen([rerun_exe(), "--bind", "127.0.0.1", "--port", str(free_port()),
+    copier = subprocess.Popen([rerun_exe(), "--bind", "127.0.0.1", "--port", str(free_ports(1)[0]),
                                "--connect", connect, "--save", str(path), "--headless"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                               start_new_session=True)

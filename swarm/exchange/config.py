@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import json
+import random
 import re
 import socket
 from collections.abc import Mapping, Sequence
@@ -24,6 +25,7 @@ from swarm.exchange.keys import validate_id
 
 MODES = ("peer", "client")
 LOCALHOST = "127.0.0.1"
+FIRST_LISTEN_PORT = 20000  # listening ports are drawn from here up to the ephemeral range
 
 
 @dataclass(frozen=True)
@@ -173,14 +175,35 @@ class LocalEndpoints:
 
 
 def free_ports(n: int, host: str = LOCALHOST) -> list[int]:
-    """``n`` distinct TCP ports free on ``host`` right now (bound, read, released together)."""
+    """``n`` distinct TCP ports free on ``host`` right now (bound, read, released together).
+
+    They are drawn below the kernel's ephemeral range: a port the kernel handed out (bind to 0)
+    is free only until the process that asked binds it, and meanwhile any outgoing connection on
+    the machine (another swarm's zenoh dialling its peers, say) may take it as its source port.
+    """
+    low = min(_ephemeral_low(), 65536) - 1
+    draw = random.SystemRandom()
     with ExitStack() as stack:
-        ports = []
-        for _ in range(n):
+        ports: list[int] = []
+        while len(ports) < n:
+            port = draw.randint(FIRST_LISTEN_PORT, low) if low > FIRST_LISTEN_PORT else 0
             sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_STREAM))
-            sock.bind((host, 0))
-            ports.append(sock.getsockname()[1])
+            try:
+                sock.bind((host, port))
+            except OSError:
+                continue  # in use: draw again
+            if sock.getsockname()[1] not in ports:
+                ports.append(sock.getsockname()[1])
         return ports
+
+
+def _ephemeral_low(path: str = "/proc/sys/net/ipv4/ip_local_port_range") -> int:
+    """The first port of the kernel's ephemeral range (Linux; IANA's 49152 elsewhere)."""
+    try:
+        with open(path) as f:
+            return int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 49152
 
 
 def local_endpoints(n: int, base_port: int | None = None) -> list[LocalEndpoints]:

@@ -3,12 +3,20 @@
 from __future__ import annotations
 
 import json
+import socket
 
 import numpy as np
 import pytest
 
 from swarm.exchange import codec
-from swarm.exchange.config import MeshConfig, local_endpoints
+from swarm.exchange.config import (
+    FIRST_LISTEN_PORT,
+    LOCALHOST,
+    MeshConfig,
+    _ephemeral_low,
+    free_ports,
+    local_endpoints,
+)
 from swarm.exchange.inbox import Inbox
 from swarm.exchange.keys import Keys, validate_id
 from swarm.exchange.testing import random_offers
@@ -88,6 +96,17 @@ def test_local_endpoints_make_a_full_mesh_of_distinct_free_ports():
     assert len(set(listens)) == 4 and all(u.startswith("tcp/127.0.0.1:") for u in listens)
     for p in plan:
         assert sorted(p.connect) == sorted(set(listens) - {p.listen})
+
+
+def test_free_ports_lie_below_the_ephemeral_range_where_no_outgoing_connection_takes_them():
+    low = _ephemeral_low()
+    ports = free_ports(16)
+    assert len(set(ports)) == 16
+    assert all(FIRST_LISTEN_PORT <= port < low for port in ports)
+    with socket.socket() as taken:  # a port in use is not handed out
+        taken.bind((LOCALHOST, ports[0]))
+        for _ in range(50):
+            assert ports[0] not in free_ports(4)
 
 
 def test_inbox_drops_oldest_and_counts():
