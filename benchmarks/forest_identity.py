@@ -8,8 +8,9 @@ forest computes left what it learns bit for bit the same.
 It fingerprints the ``swarm`` of the tree it sits in (not the installed one), so that the same
 command in two checkouts compares them.
 
-Each line is a scenario, a checkpoint and a hash of the forest's whole state (``state_dict``: trees
-slot for slot, reservoirs, fitness, generator state) with its probabilities over 6,400 rows:
+Each line is a scenario, a checkpoint and a hash of the forest's state (``state_dict`` but the
+hyperparameters, which the scenario fixes: trees slot for slot, reservoirs, fitness, generator
+state) with its probabilities over 6,400 rows:
 batches of 1 to 100 rows, a dict stream whose fourth feature emerges, adoption of another forest's
 trees with their samples, a checkpoint round trip, a class that comes late, under the default,
 the robot's and two small parameter sets; then long batch and dict streams; then ``Tree.fit`` and
@@ -46,8 +47,11 @@ def canon(o):
 
 
 def fingerprint(forest: EvolutionaryForest, X: np.ndarray) -> str:
+    """Of what the forest learned and predicts (its hyperparameters, which each scenario fixes,
+    left out: a new one at its default changes no fingerprint)."""
     p = forest.predict_proba_many(X)
-    return hashlib.sha1(pickle.dumps((canon(forest.state_dict()), p.tobytes()))).hexdigest()[:12]
+    state = {k: v for k, v in forest.state_dict().items() if k != "params"}
+    return hashlib.sha1(pickle.dumps((canon(state), p.tobytes()))).hexdigest()[:12]
 
 
 def stream(seed: int, n: int, d: int = 4, n_classes: int = 4):

@@ -18,6 +18,12 @@ All six steps of the paper's algorithm, per learned sample (or batch of samples)
    class among the trees that have seen the class (a tree that never saw a class, like one
    adopted from a robot that never met that ground, or a local one before a peer's arrived, is
    ignorant of it, not evidence against it; then the votes are normalised over classes).
+   With ``vote_radius`` h and an adopted tree among the voters, each voter's weight at a look
+   is also scaled by exp(-(d^2 - d0^2) / (2 h^2)), d the distance from the look to the nearest
+   sample of the voter's reservoir and d0 to the nearest of any voter's: a tree speaks where it
+   has met ground like this (a peer's adopted tree on ground only the peer has met, which the
+   receiver's own trees would otherwise outvote with what they guess there). A forest's own
+   trees hold random subsets of the same samples, and weighing them alone so only adds noise.
 
 Exchange (:meth:`adopt`): a tree from elsewhere is judged on the recent samples only, never on
 what it claims: one that knows a single class is refused, the samples it brings must agree with
@@ -57,7 +63,7 @@ from swarm.agent import kernels as K
 from swarm.agent.builder import TreeBuilder, log2_table, xlogx_table
 from swarm.agent.inputs import check_label, check_matrix, encode_labels
 from swarm.agent.packed import PackedForest
-from swarm.agent.params import FOREST_PARAMS, check_params
+from swarm.agent.params import FOREST_PARAMS, ParamError, check_params
 from swarm.agent.reservoir import RecentSamples, Reservoirs
 from swarm.agent.splitcache import SplitCache
 from swarm.agent.stream import Stream
@@ -124,6 +130,9 @@ class EvolutionaryForest:
         lone tree's guess does not outvote what the whole forest knows (0: count it in full).
     buffer_size
         Recent samples kept to score adopted trees (and to give them, see :meth:`adopt`).
+    vote_radius
+        h of step 6's nearness weight, in feature units, when an adopted tree votes (0: the
+        plain fitness-weighted vote always).
     feature_names
         Names of the columns of batch arrays (None: "0", "1", ...).
 
@@ -156,9 +165,13 @@ class EvolutionaryForest:
         n_voters: int | None = None,
         class_quorum: float = 0.0,
         buffer_size: int = 256,
+        vote_radius: float = 0.0,
         feature_names: Sequence[str] | None = None,
     ):
         check_params({name: value for name, value in locals().items() if name in FOREST_PARAMS})
+        if vote_radius and min(n_voters or max(1, n_trees // 2), n_trees) > 63:
+            raise ParamError("vote_radius: a vote by nearness takes at most 63 voters",
+                             "vote_radius")
         self.seed = seed
         self.n_trees = n_trees
         self.k = k
@@ -175,6 +188,7 @@ class EvolutionaryForest:
         self.n_voters = n_voters
         self.class_quorum = class_quorum
         self.buffer_size = buffer_size
+        self.vote_radius = vote_radius
         self.feature_names = None if feature_names is None else [str(f) for f in feature_names]
         self._init_population()
 
@@ -479,11 +493,17 @@ class EvolutionaryForest:
 
     # ------------------------------------------------------------ prediction
     def _proba(self, Xg: np.ndarray) -> np.ndarray:
-        """6. The vote of the ``n_voters`` fittest trees (half the population by default)."""
+        """6. The vote of the ``n_voters`` fittest trees (half the population by default),
+        weighted by nearness too with ``vote_radius`` when an adopted tree is among them."""
         if not self._classes:
             return np.zeros((Xg.shape[0], 0))
         m = min(self.n_voters or max(1, self.n_trees // 2), self.n_trees)
-        return self._pack.vote(np.ascontiguousarray(Xg), self._fitness, m, self.class_quorum)
+        near = None
+        if self.vote_radius and any(self._origin[i] != "self"
+                                    for i in K.fittest(self._fitness, m)[0]):
+            near = (self._res.X, self._res.n, self.vote_radius)
+        return self._pack.vote(np.ascontiguousarray(Xg), self._fitness, m, self.class_quorum,
+                               near)
 
     def predict_proba_one(self, x: dict) -> dict[Any, float]:
         """``{label: probability}`` over ``classes_`` (``{}`` before any learning)."""

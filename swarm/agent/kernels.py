@@ -4,7 +4,8 @@ One walk (:func:`walk`) serves every regime: a sample routed to every tree, a re
 into its leaves, a belief over every cell. Besides it: routing a batch with its out-of-bag scores
 (:func:`route`), storing it into the reservoirs and counting it along its paths (:func:`store`),
 the split search (:func:`best_split`, one group of rows) and directed mutation's grow rounds with
-the split cache (:func:`mutate`), compaction, and the vote (:func:`vote`).
+the split cache (:func:`mutate`), compaction, and the vote (:func:`vote`; by nearness too,
+:func:`vote_near`).
 
 The arithmetic is numpy's, operation for operation, so that results are the same to the bit as
 the numpy code these kernels replaced: sums run in numpy's order (left to right over a few
@@ -791,7 +792,44 @@ def fittest(fitness, m):
 def vote_fittest(X, fitness, m, quorum, nodes, thr, tcols, counts):
     """:func:`vote` of the ``m`` fittest trees."""
     voters, w = fittest(fitness, m)
-    return vote(X, voters, w, quorum, nodes, thr, tcols, counts)
+    return vote(X, voters, w.reshape(1, -1), quorum, nodes, thr, tcols, counts)
+
+
+@jit
+def vote_near(X, voters, w, S, which, starts, masks, h, quorum, nodes, thr, tcols, counts):
+    """:func:`vote` with each voter's weight at a row scaled by exp(-(d^2 - d0^2) / (2 h^2)):
+    d the distance from the row to the nearest sample of the voter's reservoir, d0 to the
+    nearest of any voter's (a tree speaks where it has met ground like this; beyond d0^2 +
+    20 h^2, a weight below e^-10, none). ``S`` holds the voters' samples once each; voter v's
+    are ``S[which[starts[v]:starts[v + 1]]]``, and ``masks`` has for each sample a bit per
+    voter (by place in ``voters``) that holds it."""
+    n, V, G, U = X.shape[0], voters.size, X.shape[1], S.shape[0]
+    W = np.empty((n, V))
+    ST = np.ascontiguousarray(S.T)  # feature by feature: the sums below run across samples
+    dist = np.empty(U)
+    cut = 20.0 * h * h
+    for r in range(n):
+        dist[:] = 0.0
+        for g in range(G):
+            x = X[r, g]
+            for u in range(U):
+                e = x - ST[g, u]
+                dist[u] += e * e
+        d0, nearest = np.inf, -1
+        for u in range(U):
+            if dist[u] < d0:
+                d0, nearest = dist[u], u
+        for v in range(V):
+            if nearest < 0 or (masks[nearest] >> v) & 1:
+                W[r, v] = w[v]   # no sample to go by, or it holds the nearest of all
+                continue
+            best = np.inf
+            for q in range(starts[v], starts[v + 1]):
+                if dist[which[q]] < best:
+                    best = dist[which[q]]
+            W[r, v] = (w[v] * np.exp(-(best - d0) / (2.0 * h * h)) if best <= d0 + cut
+                       else 0.0)
+    return vote(X, voters, W, quorum, nodes, thr, tcols, counts)
 
 
 @jit
@@ -799,7 +837,8 @@ def vote(X, voters, w, quorum, nodes, thr, tcols, counts):
     """Step 6: per row and class, the voters' class shares at their leaves weighted by ``w``
     over the weight of the voters that know the class (at least ``quorum`` of all the weight),
     voter by voter, the additions of the numpy code; rows normalised over the classes when
-    there are at most ``FEW`` (else numpy normalises them, in its order)."""
+    there are at most ``FEW`` (else numpy normalises them, in its order). ``w`` is (1, V), the
+    same weights for every row, or (n, V)."""
     n, V, C = X.shape[0], voters.size, counts.shape[2]
     out = np.zeros((n, C))
     acc = np.zeros(2 * C + 1)
@@ -810,7 +849,7 @@ def vote(X, voters, w, quorum, nodes, thr, tcols, counts):
             tot = counts[i, nd, 0]
             for c in range(1, C):
                 tot = tot + counts[i, nd, c]
-            wn = w[v] * (1.0 if tot > 0 else 0.0)
+            wn = w[min(r, w.shape[0] - 1), v] * (1.0 if tot > 0 else 0.0)
             den = tot if tot > 0 else 1.0
             for c in range(C):
                 share = counts[i, nd, c] / den * wn
@@ -988,6 +1027,8 @@ def warm() -> float:
     member = sender.fittest(1)[0]
     forest.adopt(member.tree.to_dict(), "warm", member.samples)
     forest.predict_proba_many(X)
+    # and the vote by nearness, which a forest takes only with an adopted tree among its voters
+    forest._pack.vote(X, forest._fitness, 2, 0.0, (forest._res.X, forest._res.n, 0.05))
     a_star(np.ones((3, 3)), (0, 0), (2, 2))
     return time.perf_counter() - start
 

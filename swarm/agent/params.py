@@ -89,6 +89,7 @@ FOREST_PARAMS: dict[str, Param] = {
     "n_voters": Param(int, low=1, optional=True),
     "class_quorum": Param(float, low=0, high=1),
     "buffer_size": Param(int, low=0),
+    "vote_radius": Param(float, low=0),
 }
 
 

@@ -476,6 +476,57 @@ def test_a_class_few_voters_know_counts_in_proportion_under_a_quorum():
     assert share[0.5] > 0.0                   # still heard, in proportion
 
 
+def _ground():
+    """Two robots' ground in a 2-D look space: both know fast ground (class 1) at the top right;
+    the receiver's slow ground (class 0) lies bottom left, the peer's (marsh) bottom right,
+    where the receiver's own trees, never having been there, call it fast."""
+    rng = np.random.default_rng(0)
+    centres = {"fast": (0.8, 0.8), "mud": (0.2, 0.2), "marsh": (0.8, 0.35)}
+    label = {"fast": 1, "mud": 0, "marsh": 0}
+
+    def draw(kinds, n):
+        kind = rng.choice(kinds, n)
+        X = np.array([centres[k] for k in kind]) + 0.05 * rng.standard_normal((n, 2))
+        return X, np.array([label[k] for k in kind])
+
+    return draw
+
+
+def test_a_vote_by_nearness_lets_a_peers_tree_speak_on_ground_only_it_has_met():
+    """The receiver's own trees, that never met marsh, call it fast; two of the peer's trees
+    adopted know it slow. In a plain vote the many own trees outvote them there; by nearness
+    the peer's trees, whose samples lie on marsh, decide it, and the receiver's own ground
+    keeps its classes. Before it adopts anything, the vote is the plain one."""
+    draw = _ground()
+    peer = EvolutionaryForest(seed=3, feature_fraction=1.0)
+    for _ in range(10):
+        peer.learn_many(*draw(["fast", "marsh"], 16))
+    marsh, _ = draw(["marsh"], 200)
+    own = [draw(["fast", "mud"], 16) for _ in range(10)]
+    known, labels = draw(["fast", "mud"], 300)
+    anywhere = np.random.default_rng(1).random((500, 2))
+    slow, alone = {}, {}
+    for radius in (0.0, 0.05):
+        robot = EvolutionaryForest(seed=4, feature_fraction=1.0, vote_radius=radius)
+        for X, y in own:
+            robot.learn_many(X, y)
+        alone[radius] = robot.predict_proba_many(anywhere)
+        assert robot.predict_proba_many(marsh)[:, robot.classes_.index(0)].mean() < 0.3
+        for m in peer.fittest(2):
+            assert robot.offer(m.tree, "peer", m.samples, vouched=True) == "adopted"
+        slow[radius] = robot.predict_proba_many(marsh)[:, robot.classes_.index(0)].mean()
+        assert (robot.predict_many(known) == labels).mean() > 0.95
+    assert slow[0.0] < 0.5 < slow[0.05]
+    assert 0.1 < alone[0.0][:, 0].mean() < 0.9
+    np.testing.assert_array_equal(alone[0.0], alone[0.05])  # its own trees alone: as before
+
+
+def test_a_vote_by_nearness_takes_at_most_63_voters():
+    with pytest.raises(ValueError, match="63 voters"):
+        EvolutionaryForest(n_trees=200, vote_radius=0.05)
+    EvolutionaryForest(n_trees=200, n_voters=63, vote_radius=0.05)
+
+
 def test_claims_name_the_receivers_witnesses_and_whether_they_agree():
     """A tree's samples are checked only where the receiver measured ground that looks the
     same (within the radius): its own sample there is the witness, named by serial. An honest
