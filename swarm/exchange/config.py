@@ -183,9 +183,11 @@ def free_ports(n: int, host: str = LOCALHOST) -> list[int]:
     """
     low = min(_ephemeral_low(), 65536) - 1
     draw = random.SystemRandom()
+    ports: list[int] = []
     with ExitStack() as stack:
-        ports: list[int] = []
-        while len(ports) < n:
+        for _ in range(100 * n + 1000):
+            if len(ports) == n:
+                break
             port = draw.randint(FIRST_LISTEN_PORT, low) if low > FIRST_LISTEN_PORT else 0
             sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_STREAM))
             try:
@@ -194,7 +196,9 @@ def free_ports(n: int, host: str = LOCALHOST) -> list[int]:
                 continue  # in use: draw again
             if sock.getsockname()[1] not in ports:
                 ports.append(sock.getsockname()[1])
-        return ports
+    if len(ports) < n:
+        raise OSError(f"fewer than {n} free TCP ports on {host} from {FIRST_LISTEN_PORT} to {low}")
+    return ports
 
 
 def _ephemeral_low(path: str = "/proc/sys/net/ipv4/ip_local_port_range") -> int:

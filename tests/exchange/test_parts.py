@@ -109,6 +109,15 @@ def test_free_ports_lie_below_the_ephemeral_range_where_no_outgoing_connection_t
             assert ports[0] not in free_ports(4)
 
 
+def test_free_ports_say_so_when_the_range_has_too_few(monkeypatch):
+    import swarm.exchange.config as exchange_config
+
+    monkeypatch.setattr(exchange_config, "_ephemeral_low", lambda: FIRST_LISTEN_PORT + 3)
+    assert len(set(free_ports(2))) == 2  # two of the three ports from FIRST_LISTEN_PORT
+    with pytest.raises(OSError, match="fewer than 4 free TCP ports"):
+        free_ports(4)
+
+
 def test_inbox_drops_oldest_and_counts():
     box = Inbox(size=3, rate=1e9, burst=1e9, max_bytes=100)
     for i in range(5):
