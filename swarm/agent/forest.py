@@ -169,9 +169,6 @@ class EvolutionaryForest:
         feature_names: Sequence[str] | None = None,
     ):
         check_params({name: value for name, value in locals().items() if name in FOREST_PARAMS})
-        if vote_radius and min(n_voters or max(1, n_trees // 2), n_trees) > 63:
-            raise ParamError("vote_radius: a vote by nearness takes at most 63 voters",
-                             "vote_radius")
         self.seed = seed
         self.n_trees = n_trees
         self.k = k
@@ -190,6 +187,9 @@ class EvolutionaryForest:
         self.buffer_size = buffer_size
         self.vote_radius = vote_radius
         self.feature_names = None if feature_names is None else [str(f) for f in feature_names]
+        if vote_radius and self._n_voting() > 63:
+            raise ParamError("vote_radius: a vote by nearness takes at most 63 voters",
+                             "vote_radius")
         self._init_population()
 
     def _init_population(self) -> None:
@@ -497,13 +497,16 @@ class EvolutionaryForest:
         weighted by nearness too with ``vote_radius`` when an adopted tree is among them."""
         if not self._classes:
             return np.zeros((Xg.shape[0], 0))
-        m = min(self.n_voters or max(1, self.n_trees // 2), self.n_trees)
+        m = self._n_voting()
         near = None
         if self.vote_radius and any(self._origin[i] != "self"
                                     for i in K.fittest(self._fitness, m)[0]):
             near = (self._res.X, self._res.n, self.vote_radius)
         return self._pack.vote(np.ascontiguousarray(Xg), self._fitness, m, self.class_quorum,
                                near)
+
+    def _n_voting(self) -> int:
+        return min(self.n_voters or max(1, self.n_trees // 2), self.n_trees)
 
     def predict_proba_one(self, x: dict) -> dict[Any, float]:
         """``{label: probability}`` over ``classes_`` (``{}`` before any learning)."""
