@@ -14,7 +14,7 @@ from swarm.config import AgentConfig
 from swarm.exchange.rogue import STRANGER
 
 TIME_LIMIT = 80.0
-PACE = 4.0  # sim s per wall s of the attacked run: results depend on seeds only (the honest
+PACE = 8.0  # sim s per wall s of the attacked run: results depend on seeds only (the honest
 #            run beside it goes as fast as it can), and the rogue starts in time
 UNTIL = TIME_LIMIT - 10.0  # the forging stops here: all of it is in every robot's last counters
 #: every attack but the inverted and trust-earning lies (the last test: they are refused by

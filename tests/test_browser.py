@@ -23,7 +23,7 @@ if chromium() is None and not os.environ.get("CI"):
                 allow_module_level=True)
 
 
-@pytest.mark.timeout(180)
+@pytest.mark.timeout(360)  # 46 s idle; 159 s at load average 14, and CI's machine slows down
 def test_the_web_viewer_shows_each_robots_way_on_the_map_and_one_curve_per_robot_per_plot(
         tmp_path):
     started = time.monotonic()
@@ -44,7 +44,7 @@ def test_the_web_viewer_shows_each_robots_way_on_the_map_and_one_curve_per_robot
         url = line.split("open ", 1)[1].split()[0]
         colours = [robot_colour(i) for i in range(ROBOTS)]
         pixels, seconds = screenshot(url, tmp_path / "viewer.png", size=SIZE, settle=0,
-                                     timeout=140, ready=lambda p: not robots_missing(p, colours))
+                                     timeout=240, ready=lambda p: not robots_missing(p, colours))
         problems = robots_missing(pixels, colours)
         assert not problems, f"{tmp_path / 'viewer.png'}: {problems}"
     finally:

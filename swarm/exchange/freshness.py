@@ -5,13 +5,17 @@ starts it at the Unix time in microseconds). Per sender a receiver keeps: the la
 each of ``clock`` and ``pose`` (a newer one must be above it), the ``seq`` of its last ``bye``
 (everything after must be above it) and the last ``window`` tree bundles' seqs. A bundle is new if
 it is not among them and, once ``window`` are kept, not older than all of them: a bundle returned
-by a catch-up query may arrive after newer messages, and is news if not seen.
+by a catch-up query may arrive after newer messages, and is news if not seen. A bundle is a clock
+tick too, so a clock older than the newest bundle taken is not new either (a genuine clock that
+was sent to another member and is put again by someone else says nothing the bundle did not).
 
 >>> fresh = Freshness()
 >>> fresh.accept("r1", "clock", 5), fresh.accept("r1", "clock", 5), fresh.accept("r1", "clock", 4)
 (True, False, False)
 >>> fresh.accept("r1", "trees", 3), fresh.accept("r1", "trees", 3)
 (True, False)
+>>> fresh.accept("r1", "clock", 6), fresh.accept("r1", "trees", 8), fresh.accept("r1", "clock", 7)
+(True, True, False)
 >>> fresh.accept("r1", "bye", 9), fresh.accept("r1", "trees", 8), fresh.accept("r1", "pose", 10)
 (True, False, True)
 """
@@ -54,7 +58,8 @@ class Freshness:
                 return False
             state.floor = seq
             return True
-        if seq <= state.last.get(kind, -1):
+        newest_bundle = max(state.bundles, default=-1) if kind == "clock" else -1
+        if seq <= state.last.get(kind, -1) or seq < newest_bundle:
             return False
         state.last[kind] = seq
         return True

@@ -35,7 +35,9 @@ anyone's lockstep. Attacks (``ATTACKS``):
   ``origin`` the victim), signed with the rogue's key;
 - ``forge``: the victim's ``bye`` and a clock of it far ahead, signed with the rogue's key, and
   liveliness tokens of the victim and of a stranger (declared once);
-- ``replay``: the victim's own earlier bundle, clock and pose, resent unchanged;
+- ``replay``: the victim's own earlier bundle, clock and pose, resent unchanged to every member
+  (it hears what is sent to anyone; a robot whose bundles are its clock sends few clocks, so
+  the rogue declares a stranger's token, to which each member sends its clock, and replays that);
 - ``unsigned``: messages that carry no credential: an unsigned bundle, the victim's unsigned
   clock and bye, and a clock signed by a key the roster does not know;
 - ``all``: every one of the above but ``inverted-any``, ``counts-lie``, ``sampleless`` and
@@ -70,6 +72,7 @@ import zenoh
 from swarm.exchange import codec
 from swarm.exchange.config import MeshConfig
 from swarm.exchange.credentials import Identity
+from swarm.exchange.keys import TO
 from swarm.files import write_atomic
 from swarm.signals import StopFlag
 
@@ -290,13 +293,14 @@ def run(args: argparse.Namespace) -> None:
     faulthandler.register(signal.SIGUSR1)
     with zenoh.open(conf) as session:
         rogue = Rogue(args, session)
-        subs = [session.declare_subscriber(f"{rogue.prefix}/{ch}/*", rogue.hear,
-                                           allowed_origin=zenoh.Locality.REMOTE)
-                for ch in ("trees", "clock", "pose")]  # fmt: skip
-        tokens = []
-        if {"forge", "all"} & set(args.attack.split(",")):
-            tokens = [session.liveliness().declare_token(f"{rogue.prefix}/alive/{agent}")
-                      for agent in (args.victim, STRANGER)]  # fmt: skip
+        subs = [session.declare_subscriber(key, rogue.hear, allowed_origin=zenoh.Locality.REMOTE)
+                for ch in ("trees", "clock", "pose")
+                for key in (f"{rogue.prefix}/{ch}/*", f"{rogue.prefix}/{TO}/*/{ch}/*")]
+        attacks = set(args.attack.split(","))
+        tokens = [session.liveliness().declare_token(f"{rogue.prefix}/alive/{agent}")
+                  for agent, by in ((args.victim, {"forge", "all"}),
+                                    (STRANGER, {"forge", "replay", "all"}))
+                  if by & attacks]  # fmt: skip
         log("session open")
         attack(rogue, stop)
         rogue.save_report()
