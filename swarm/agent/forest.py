@@ -63,7 +63,7 @@ from swarm.agent import kernels as K
 from swarm.agent.builder import TreeBuilder, log2_table, xlogx_table
 from swarm.agent.inputs import check_label, check_matrix, encode_labels
 from swarm.agent.packed import PackedForest
-from swarm.agent.params import FOREST_PARAMS, ParamError, check_params
+from swarm.agent.params import FOREST_PARAMS, check_params
 from swarm.agent.reservoir import RecentSamples, Reservoirs
 from swarm.agent.splitcache import SplitCache
 from swarm.agent.stream import Stream
@@ -187,9 +187,6 @@ class EvolutionaryForest:
         self.buffer_size = buffer_size
         self.vote_radius = vote_radius
         self.feature_names = None if feature_names is None else [str(f) for f in feature_names]
-        if vote_radius and self._n_voting() > 63:
-            raise ParamError("vote_radius: a vote by nearness takes at most 63 voters",
-                             "vote_radius")
         self._init_population()
 
     def _init_population(self) -> None:

@@ -795,40 +795,119 @@ def vote_fittest(X, fitness, m, quorum, nodes, thr, tcols, counts):
     return vote(X, voters, w.reshape(1, -1), quorum, nodes, thr, tcols, counts)
 
 
+NEAR_BLOCK = 128  # rows whose distances to every sample are held at once (in cache)
+
+
 @jit
-def vote_near(X, voters, w, S, which, starts, masks, h, quorum, nodes, thr, tcols, counts):
+def near_samples(resX, resn, voters):
+    """The voters' reservoirs' samples once each (``S``) and, voter by voter, which of them it
+    holds (its ``S`` rows are ``which[starts[v]:starts[v + 1]]``, each once): a sample goes to
+    several trees, so 10 voters' 2,560 slots hold about 300 distinct samples."""
+    V, G = voters.size, resX.shape[2]
+    total = 0
+    for v in range(V):
+        total += resn[voters[v]]
+    rows = np.empty((total, G))
+    k = 0
+    for v in range(V):
+        for j in range(resn[voters[v]]):
+            rows[k] = resX[voters[v], j]
+            k += 1
+    bits = rows.view(np.int64)
+    key = np.empty(total, np.int64)  # a hash of each row's bits (FNV-1a over its words)
+    for i in range(total):
+        k = -3750763034362895579
+        for g in range(G):
+            k = (k ^ bits[i, g]) * 1099511628211
+        key[i] = k
+    order = np.argsort(key, kind="mergesort")
+    index = np.empty(total, np.int64)  # each row's place in S
+    S = np.empty((total, G))
+    U = 0
+    run = 0  # the first place in S of the current run of rows with the same hash
+    for a in range(total):
+        i = order[a]
+        if a == 0 or key[i] != key[order[a - 1]]:
+            run = U
+        found = -1
+        for u in range(run, U):
+            same = True
+            for g in range(G):
+                if rows[i, g] != S[u, g]:  # NaN is never the same: kept apart (harmless)
+                    same = False
+                    break
+            if same:
+                found = u
+                break
+        if found < 0:
+            S[U] = rows[i]
+            found = U
+            U += 1
+        index[i] = found
+    seen = np.full(U, -1, np.int64)
+    starts = np.zeros(V + 1, np.int64)
+    which = np.empty(total, np.int64)
+    k = m = 0
+    for v in range(V):
+        for _ in range(resn[voters[v]]):
+            u = index[k]
+            k += 1
+            if seen[u] != v:
+                seen[u] = v
+                which[m] = u
+                m += 1
+        starts[v + 1] = m
+    return S[:U].copy(), which[:m].copy(), starts
+
+
+@jit
+def vote_near(X, voters, w, S, which, starts, h, quorum, nodes, thr, tcols, counts):
     """:func:`vote` with each voter's weight at a row scaled by exp(-(d^2 - d0^2) / (2 h^2)):
     d the distance from the row to the nearest sample of the voter's reservoir, d0 to the
     nearest of any voter's (a tree speaks where it has met ground like this; beyond d0^2 +
-    20 h^2, a weight below e^-10, none). ``S`` holds the voters' samples once each; voter v's
-    are ``S[which[starts[v]:starts[v + 1]]]``, and ``masks`` has for each sample a bit per
-    voter (by place in ``voters``) that holds it."""
+    20 h^2, a weight below e^-10, none). ``S``, ``which``, ``starts``: the voters' samples
+    (:func:`near_samples`). Rows go ``NEAR_BLOCK`` at a time and every inner loop runs across
+    the rows of a block, which the compiler turns into vector instructions (row by row, the
+    nearest of each voter's samples was a chain of 1,700 dependent minima: 3 times slower)."""
     n, V, G, U = X.shape[0], voters.size, X.shape[1], S.shape[0]
+    B = NEAR_BLOCK
+    m = -(-n // B) * B
+    XT = np.zeros((G, m))  # feature by feature, the rows padded to whole blocks
+    XT[:, :n] = X.T
     W = np.empty((n, V))
-    ST = np.ascontiguousarray(S.T)  # feature by feature: the sums below run across samples
-    dist = np.empty(U)
+    D = np.empty((U, B))  # squared distances, sample by row of the block
+    best = np.empty((V, B))
+    d0 = np.empty(B)
     cut = 20.0 * h * h
-    for r in range(n):
-        dist[:] = 0.0
+    for r0 in range(0, m, B):
+        D[:] = 0.0
         for g in range(G):
-            x = X[r, g]
+            xg = XT[g, r0 : r0 + B]
             for u in range(U):
-                e = x - ST[g, u]
-                dist[u] += e * e
-        d0, nearest = np.inf, -1
-        for u in range(U):
-            if dist[u] < d0:
-                d0, nearest = dist[u], u
+                s = S[u, g]
+                du = D[u]
+                for r in range(B):
+                    e = xg[r] - s
+                    du[r] += e * e
+        d0[:] = np.inf
         for v in range(V):
-            if nearest < 0 or (masks[nearest] >> v) & 1:
-                W[r, v] = w[v]   # no sample to go by, or it holds the nearest of all
-                continue
-            best = np.inf
+            bv = best[v]
+            bv[:] = np.inf
             for q in range(starts[v], starts[v + 1]):
-                if dist[which[q]] < best:
-                    best = dist[which[q]]
-            W[r, v] = (w[v] * np.exp(-(best - d0) / (2.0 * h * h)) if best <= d0 + cut
-                       else 0.0)
+                du = D[which[q]]
+                for r in range(B):
+                    d = du[r]
+                    bv[r] = d if d < bv[r] else bv[r]
+            for r in range(B):
+                d0[r] = bv[r] if bv[r] < d0[r] else d0[r]
+        for r in range(min(B, n - r0)):
+            if d0[r] == np.inf:  # no sample to go by
+                W[r0 + r, :] = w
+                continue
+            bound = d0[r] + cut
+            for v in range(V):
+                d = best[v, r]
+                W[r0 + r, v] = w[v] * np.exp(-(d - d0[r]) / (2.0 * h * h)) if d <= bound else 0.0
     return vote(X, voters, W, quorum, nodes, thr, tcols, counts)
 
 

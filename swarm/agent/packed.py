@@ -158,23 +158,16 @@ class PackedForest:
         class among the voters that have seen the class (a class known to less than
         ``class_quorum`` of the weight counts in proportion); rows normalised over the classes.
         ``near``: the reservoirs' looks and sizes and h, to weigh each voter by nearness too
-        (:func:`swarm.agent.kernels.vote_near`; at most 63 voters)."""
+        (:func:`swarm.agent.kernels.vote_near`)."""
         if near is None:
             votes = K.vote_fittest(Xg, fitness, n_voters, class_quorum, self.nodes, self.thr,
                                    self.tcols, self.counts)
         else:
             resX, resn, h = near
             voters, w = K.fittest(fitness, n_voters)
-            rows = np.concatenate([resX[i, : resn[i]] for i in voters])
-            S, which = np.unique(rows, axis=0, return_inverse=True)
-            masks = np.zeros(len(S), dtype=np.int64)
-            np.bitwise_or.at(masks, which.reshape(-1),
-                             np.repeat(np.int64(1) << np.arange(len(voters), dtype=np.int64),
-                                       resn[voters]))
-            starts = np.r_[0, np.cumsum(resn[voters])].astype(np.int64)
-            votes = K.vote_near(Xg, voters, w, np.ascontiguousarray(S),
-                                which.reshape(-1).astype(np.int64), starts, masks, h,
-                                class_quorum, self.nodes, self.thr, self.tcols, self.counts)
+            S, which, starts = K.near_samples(resX, resn, voters)
+            votes = K.vote_near(Xg, voters, w, S, which, starts, h, class_quorum, self.nodes,
+                                self.thr, self.tcols, self.counts)
         if votes.shape[1] <= K.FEW:
             return votes
         s = votes.sum(axis=1, keepdims=True)
