@@ -122,9 +122,10 @@ def _coerce(section: str, name: str, spec: dataclasses.Field, value: Any) -> Any
 #: second, so every tree gets most samples and grows at each one, on all features, down to
 #: three-sample leaves; the two fittest make a child every 10 samples (so that the samples S_i
 #: that adopted trees brought spread through the population); a class known to few voters (a
-#: peer's adopted trees) counts in proportion
+#: peer's adopted trees) counts in proportion; once a peer's trees vote, trees speak where
+#: their origin has met ground like the cell (vote_radius: docs/results/nearness-by-origin)
 ROBOT_FOREST = {"k": 15, "mutation_period": 1, "min_samples_leaf": 3, "feature_fraction": 1.0,
-                "class_quorum": 0.5, "recombination_period": 10}
+                "class_quorum": 0.5, "recombination_period": 10, "vote_radius": 0.05}
 
 
 @dataclass(frozen=True)

@@ -20,10 +20,11 @@ All six steps of the paper's algorithm, per learned sample (or batch of samples)
    ignorant of it, not evidence against it; then the votes are normalised over classes).
    With ``vote_radius`` h and an adopted tree among the voters, each voter's weight at a look
    is also scaled by exp(-(d^2 - d0^2) / (2 h^2)), d the distance from the look to the nearest
-   sample of the voter's reservoir and d0 to the nearest of any voter's: a tree speaks where it
-   has met ground like this (a peer's adopted tree on ground only the peer has met, which the
-   receiver's own trees would otherwise outvote with what they guess there). A forest's own
-   trees hold random subsets of the same samples, and weighing them alone so only adds noise.
+   sample that the voting trees of its origin hold (this forest's own, or one peer's) and d0 to
+   the nearest of any voter's: trees speak where their origin has met ground like this (a
+   peer's adopted trees on ground only the peer has met, which the receiver's own trees would
+   otherwise outvote with what they guess there). Trees of one origin hold random subsets of
+   the same samples: weighed one by one, they would differ by noise only.
 
 Exchange (:meth:`adopt`): a tree from elsewhere is judged on the recent samples only, never on
 what it claims: one that knows a single class is refused, the samples it brings must agree with
@@ -132,7 +133,7 @@ class EvolutionaryForest:
         Recent samples kept to score adopted trees (and to give them, see :meth:`adopt`).
     vote_radius
         h of step 6's nearness weight, in feature units, when an adopted tree votes (0: the
-        plain fitness-weighted vote always).
+        plain fitness-weighted vote always; a robot's forest has 0.05).
     feature_names
         Names of the columns of batch arrays (None: "0", "1", ...).
 
@@ -491,14 +492,16 @@ class EvolutionaryForest:
     # ------------------------------------------------------------ prediction
     def _proba(self, Xg: np.ndarray) -> np.ndarray:
         """6. The vote of the ``n_voters`` fittest trees (half the population by default),
-        weighted by nearness too with ``vote_radius`` when an adopted tree is among them."""
+        weighted by their origin's nearness too with ``vote_radius`` when an adopted tree is
+        among them."""
         if not self._classes:
             return np.zeros((Xg.shape[0], 0))
         m = self._n_voting()
         near = None
         if self.vote_radius and any(self._origin[i] != "self"
                                     for i in K.fittest(self._fitness, m)[0]):
-            near = (self._res.X, self._res.n, self.vote_radius)
+            near = (self._res.X, self._res.n, self.vote_radius,
+                    np.unique(self._origin, return_inverse=True)[1].astype(np.int64))
         return self._pack.vote(np.ascontiguousarray(Xg), self._fitness, m, self.class_quorum,
                                near)
 

@@ -799,10 +799,11 @@ NEAR_BLOCK = 128  # rows whose distances to every sample are held at once (in ca
 
 
 @jit
-def near_samples(resX, resn, voters):
-    """The voters' reservoirs' samples once each (``S``) and, voter by voter, which of them it
-    holds (its ``S`` rows are ``which[starts[v]:starts[v + 1]]``, each once): a sample goes to
-    several trees, so 10 voters' 2,560 slots hold about 300 distinct samples."""
+def near_samples(resX, resn, voters, group, n_groups):
+    """The voters' reservoirs' samples once each (``S``) and, for each of ``n_groups`` groups
+    of voters (voter v is in ``group[v]``), which of them its voters hold (its ``S`` rows are
+    ``which[starts[c]:starts[c + 1]]``, each once): a sample goes to several trees, so 10
+    voters' 2,560 slots hold about 300 distinct samples."""
     V, G = voters.size, resX.shape[2]
     total = 0
     for v in range(V):
@@ -845,38 +846,44 @@ def near_samples(resX, resn, voters):
             U += 1
         index[i] = found
     seen = np.full(U, -1, np.int64)
-    starts = np.zeros(V + 1, np.int64)
+    starts = np.zeros(n_groups + 1, np.int64)
     which = np.empty(total, np.int64)
-    k = m = 0
+    first = np.zeros(V + 1, np.int64)  # where each voter's rows begin
     for v in range(V):
-        for _ in range(resn[voters[v]]):
-            u = index[k]
-            k += 1
-            if seen[u] != v:
-                seen[u] = v
-                which[m] = u
-                m += 1
-        starts[v + 1] = m
+        first[v + 1] = first[v] + resn[voters[v]]
+    m = 0
+    for c in range(n_groups):
+        for v in range(V):
+            if group[v] != c:
+                continue
+            for k in range(first[v], first[v + 1]):
+                u = index[k]
+                if seen[u] != c:
+                    seen[u] = c
+                    which[m] = u
+                    m += 1
+        starts[c + 1] = m
     return S[:U].copy(), which[:m].copy(), starts
 
 
 @jit
-def vote_near(X, voters, w, S, which, starts, h, quorum, nodes, thr, tcols, counts):
+def vote_near(X, voters, w, S, which, starts, group, h, quorum, nodes, thr, tcols, counts):
     """:func:`vote` with each voter's weight at a row scaled by exp(-(d^2 - d0^2) / (2 h^2)):
-    d the distance from the row to the nearest sample of the voter's reservoir, d0 to the
-    nearest of any voter's (a tree speaks where it has met ground like this; beyond d0^2 +
-    20 h^2, a weight below e^-10, none). ``S``, ``which``, ``starts``: the voters' samples
-    (:func:`near_samples`). Rows go ``NEAR_BLOCK`` at a time and every inner loop runs across
-    the rows of a block, which the compiler turns into vector instructions (row by row, the
-    nearest of each voter's samples was a chain of 1,700 dependent minima: 3 times slower)."""
+    d the distance from the row to the nearest sample its group's voters hold (a group: the
+    trees of one origin), d0 to the nearest of any voter's (trees speak where their origin has
+    met ground like this; beyond d0^2 + 20 h^2, a weight below e^-10, none). ``S``, ``which``,
+    ``starts``: the groups' samples (:func:`near_samples`); voter v is in ``group[v]``. Rows
+    go ``NEAR_BLOCK`` at a time and every inner loop runs across the rows of a block, which
+    the compiler turns into vector instructions (row by row, the nearest of a voter's samples
+    was a chain of 1,700 dependent minima a row: 3 times slower)."""
     n, V, G, U = X.shape[0], voters.size, X.shape[1], S.shape[0]
-    B = NEAR_BLOCK
+    NG, B = starts.size - 1, NEAR_BLOCK
     m = -(-n // B) * B
     XT = np.zeros((G, m))  # feature by feature, the rows padded to whole blocks
     XT[:, :n] = X.T
     W = np.empty((n, V))
     D = np.empty((U, B))  # squared distances, sample by row of the block
-    best = np.empty((V, B))
+    best = np.empty((NG, B))
     d0 = np.empty(B)
     cut = 20.0 * h * h
     for r0 in range(0, m, B):
@@ -890,23 +897,23 @@ def vote_near(X, voters, w, S, which, starts, h, quorum, nodes, thr, tcols, coun
                     e = xg[r] - s
                     du[r] += e * e
         d0[:] = np.inf
-        for v in range(V):
-            bv = best[v]
-            bv[:] = np.inf
-            for q in range(starts[v], starts[v + 1]):
+        for c in range(NG):
+            bc = best[c]
+            bc[:] = np.inf
+            for q in range(starts[c], starts[c + 1]):
                 du = D[which[q]]
                 for r in range(B):
                     d = du[r]
-                    bv[r] = d if d < bv[r] else bv[r]
+                    bc[r] = d if d < bc[r] else bc[r]
             for r in range(B):
-                d0[r] = bv[r] if bv[r] < d0[r] else d0[r]
+                d0[r] = bc[r] if bc[r] < d0[r] else d0[r]
         for r in range(min(B, n - r0)):
             if d0[r] == np.inf:  # no sample to go by
                 W[r0 + r, :] = w
                 continue
             bound = d0[r] + cut
             for v in range(V):
-                d = best[v, r]
+                d = best[group[v], r]
                 W[r0 + r, v] = w[v] * np.exp(-(d - d0[r]) / (2.0 * h * h)) if d <= bound else 0.0
     return vote(X, voters, W, quorum, nodes, thr, tcols, counts)
 
@@ -1107,7 +1114,8 @@ def warm() -> float:
     forest.adopt(member.tree.to_dict(), "warm", member.samples)
     forest.predict_proba_many(X)
     # and the vote by nearness, which a forest takes only with an adopted tree among its voters
-    forest._pack.vote(X, forest._fitness, 2, 0.0, (forest._res.X, forest._res.n, 0.05))
+    origin = np.zeros(forest.n_trees, np.int64)
+    forest._pack.vote(X, forest._fitness, 2, 0.0, (forest._res.X, forest._res.n, 0.05, origin))
     a_star(np.ones((3, 3)), (0, 0), (2, 2))
     return time.perf_counter() - start
 

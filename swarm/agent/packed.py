@@ -157,17 +157,19 @@ class PackedForest:
         """The soft vote of the ``n_voters`` fittest trees weighted by their fitness, class by
         class among the voters that have seen the class (a class known to less than
         ``class_quorum`` of the weight counts in proportion); rows normalised over the classes.
-        ``near``: the reservoirs' looks and sizes and h, to weigh each voter by nearness too
-        (:func:`swarm.agent.kernels.vote_near`)."""
+        ``near``: the reservoirs' looks and sizes, h and each tree's origin (a number), to weigh
+        each voter by its origin's nearness too (:func:`swarm.agent.kernels.vote_near`)."""
         if near is None:
             votes = K.vote_fittest(Xg, fitness, n_voters, class_quorum, self.nodes, self.thr,
                                    self.tcols, self.counts)
         else:
-            resX, resn, h = near
+            resX, resn, h, origin = near
             voters, w = K.fittest(fitness, n_voters)
-            S, which, starts = K.near_samples(resX, resn, voters)
-            votes = K.vote_near(Xg, voters, w, S, which, starts, h, class_quorum, self.nodes,
-                                self.thr, self.tcols, self.counts)
+            _, group = np.unique(origin[voters], return_inverse=True)
+            group = group.astype(np.int64)
+            S, which, starts = K.near_samples(resX, resn, voters, group, int(group.max()) + 1)
+            votes = K.vote_near(Xg, voters, w, S, which, starts, group, h, class_quorum,
+                                self.nodes, self.thr, self.tcols, self.counts)
         if votes.shape[1] <= K.FEW:
             return votes
         s = votes.sum(axis=1, keepdims=True)

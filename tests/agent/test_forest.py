@@ -524,34 +524,42 @@ def test_a_vote_by_nearness_lets_a_peers_tree_speak_on_ground_only_it_has_met():
 @pytest.mark.parametrize("voters", [10, 80])
 def test_the_vote_by_nearness_weighs_each_voter_as_its_definition_says(voters):
     """The kernel's weights against the definition written out in numpy, every distance to
-    every sample: a peer's trees adopted among a receiver's, samples that lack a feature (NaN)
-    among them, and more voters than a 64-bit mask could name."""
+    every sample of each origin's voting trees: two peers' trees adopted among a receiver's,
+    a sample that lacks a feature (NaN) among them, and many voters."""
     draw = _ground()
-    peer = EvolutionaryForest(seed=3, n_trees=100, feature_fraction=1.0)
     robot = EvolutionaryForest(seed=4, n_trees=100, n_voters=voters, feature_fraction=1.0,
                                vote_radius=0.05)
+    peers = [EvolutionaryForest(seed=s, n_trees=100, feature_fraction=1.0) for s in (3, 5)]
     for _ in range(10):
-        peer.learn_many(*draw(["fast", "marsh"], 16))
         robot.learn_many(*draw(["fast", "mud"], 16))
-    for m in peer.fittest(3):
-        robot.offer(m.tree, "peer", m.samples, vouched=True)
+        for peer, ground in zip(peers, ("marsh", "mud"), strict=True):
+            peer.learn_many(*draw(["fast", ground], 16))
+    for name, peer in zip(("p1", "p2"), peers, strict=True):
+        for m in peer.fittest(3):
+            robot.offer(m.tree, name, m.samples, vouched=True)
     robot._res.X[0, 0, 1] = np.nan  # a sample that lacked the second feature
     X = np.ascontiguousarray(np.random.default_rng(2).random((300, 2)))
     voters_, w = K.fittest(robot._fitness, robot._n_voting())
-    assert voters_.size == voters and any(robot._origin[i] == "peer" for i in voters_)
-    S, which, starts = K.near_samples(robot._res.X, robot._res.n, voters_)
-    pack, h = robot._pack, 0.05
-    near = K.vote_near(X, voters_, w, S, which, starts, h, robot.class_quorum, pack.nodes,
-                       pack.thr, pack.tcols, pack.counts)
-    d = [((X[:, None, :] - robot._res.X[i, : robot._res.n[i]][None]) ** 2).sum(axis=2)
-         for i in voters_]
-    best = np.stack([np.nanmin(np.where(np.isnan(di), np.inf, di), axis=1) for di in d], axis=1)
+    origins = [robot._origin[i] for i in voters_]
+    assert voters_.size == voters and {"self", "p1", "p2"} <= set(origins)
+    votes = robot._pack.vote(X, robot._fitness, voters, robot.class_quorum,
+                             (robot._res.X, robot._res.n, 0.05,
+                              np.unique(robot._origin, return_inverse=True)[1]))
+    h = 0.05
+    nearest = {}
+    for origin in set(origins):
+        held = np.concatenate([robot._res.X[i, : robot._res.n[i]]
+                               for i, o in zip(voters_, origins, strict=True) if o == origin])
+        d = ((X[:, None, :] - held[None]) ** 2).sum(axis=2)
+        nearest[origin] = np.where(np.isnan(d), np.inf, d).min(axis=1)
+    best = np.stack([nearest[o] for o in origins], axis=1)
     d0 = best.min(axis=1, keepdims=True)
     W = np.where(best <= d0 + 20 * h * h, w * np.exp(-(best - d0) / (2 * h * h)), 0.0)
     assert (W == 0).any() and ((W > 0) & (w > W)).any()  # the rule weighs, and cuts off
+    pack = robot._pack
     plain = K.vote(X, voters_, W, robot.class_quorum, pack.nodes, pack.thr, pack.tcols,
                    pack.counts)
-    np.testing.assert_allclose(near, plain, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(votes, plain, rtol=1e-12, atol=1e-15)
 
 
 def test_claims_name_the_receivers_witnesses_and_whether_they_agree():
