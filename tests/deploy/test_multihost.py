@@ -142,7 +142,10 @@ def test_partition_the_cut_agent_carries_on_and_catches_up(testbed):
             adoptions_robot1=[a[0] for a in records[1]["adoptions"]],
             goal_times={i: r["goal_times"] for i, r in records.items()})
     assert left - cut < 5.0, "membership 'left' should follow a cut within a few seconds"
-    assert seen["left"] == [left_at[1]] and seen["joined"][-1] == back_at[1]
+    # robot0 left robot1 at the cut, and again only if it finished first (its goodbye)
+    finished = records[0]["goal_times"][-1]
+    assert seen["left"][0] == left_at[1] and seen["joined"][-1] == back_at[1], seen
+    assert all(t >= finished for t in seen["left"][1:]) and len(seen["left"]) <= 2, seen
     # after the heal robot1 took in trees that robot0 grew while it was cut off
     assert seen["last_offer"] > left_at[0], seen
     assert any(t > back_at[1] for t, _ in records[1]["adoptions"]), records[1]["adoptions"]
