@@ -805,15 +805,13 @@ def near_samples(resX, resn, voters, group, n_groups):
     ``which[starts[c]:starts[c + 1]]``, each once): a sample goes to several trees, so 10
     voters' 2,560 slots hold about 300 distinct samples."""
     V, G = voters.size, resX.shape[2]
-    total = 0
+    first = np.zeros(V + 1, np.int64)  # where each voter's rows begin
     for v in range(V):
-        total += resn[voters[v]]
+        first[v + 1] = first[v] + resn[voters[v]]
+    total = first[V]
     rows = np.empty((total, G))
-    k = 0
     for v in range(V):
-        for j in range(resn[voters[v]]):
-            rows[k] = resX[voters[v], j]
-            k += 1
+        rows[first[v] : first[v + 1]] = resX[voters[v], : resn[voters[v]]]
     bits = rows.view(np.int64)
     key = np.empty(total, np.int64)  # a hash of each row's bits (FNV-1a over its words)
     for i in range(total):
@@ -848,9 +846,6 @@ def near_samples(resX, resn, voters, group, n_groups):
     seen = np.full(U, -1, np.int64)
     starts = np.zeros(n_groups + 1, np.int64)
     which = np.empty(total, np.int64)
-    first = np.zeros(V + 1, np.int64)  # where each voter's rows begin
-    for v in range(V):
-        first[v + 1] = first[v] + resn[voters[v]]
     m = 0
     for c in range(n_groups):
         for v in range(V):

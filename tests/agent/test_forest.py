@@ -542,9 +542,7 @@ def test_the_vote_by_nearness_weighs_each_voter_as_its_definition_says(voters):
     voters_, w = K.fittest(robot._fitness, robot._n_voting())
     origins = [robot._origin[i] for i in voters_]
     assert voters_.size == voters and {"self", "p1", "p2"} <= set(origins)
-    votes = robot._pack.vote(X, robot._fitness, voters, robot.class_quorum,
-                             (robot._res.X, robot._res.n, 0.05,
-                              np.unique(robot._origin, return_inverse=True)[1]))
+    votes = robot.predict_proba_many(X)
     h = 0.05
     nearest = {}
     for origin in set(origins):
