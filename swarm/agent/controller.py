@@ -16,9 +16,10 @@ from typing import Any
 
 import numpy as np
 
-ESCAPES = (((-0.5, -0.5), 5.0), ((-0.6, 0.6), 2.0), ((0.6, -0.6), 2.0))
+ESCAPES = (((-0.5, -0.5), 5.0), ((-0.6, 0.6), 2.0), ((0.6, -0.6), 2.0), ((0.5, 0.5), 2.0))
 """Escape manoeuvres (wheel speeds as shares of cruise speed, sim seconds at most): back off (it
-ends early once RECOVERY_DISTANCE away), then spin left, then spin right."""
+ends early once RECOVERY_DISTANCE away), then spin left, then spin right, then drive forward (a
+robot whose back is against a wall, caught turning on the spot, gets free only that way)."""
 RECOVERY_DISTANCE = 0.3  # an escape ends this far (m) from where it began
 AGAIN_RADIUS = 0.5       # stuck within this (m) of the last place it got stuck: the next escape
 WINDOW = 16     # waypoints ahead searched for the nearest segment (paths are many cells long)
@@ -170,7 +171,7 @@ class Recovery:
     """Getting free: stuck (:class:`StuckDetector`), or bumped while driving forward, the robot
     runs an escape from :data:`ESCAPES` for its time or until RECOVERY_DISTANCE away. Bumped, it
     backs off; stuck, it backs off too, and stuck again at the same spot it spins one way, then
-    the other (a robot wedged in a pocket may be freed by turning)."""
+    the other (a robot wedged in a pocket may be freed by turning), then drives forward."""
 
     def __init__(self, cruise_speed: float) -> None:
         self.cruise_speed = cruise_speed

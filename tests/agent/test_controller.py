@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from swarm.agent.controller import PathFollower, StuckDetector
+from swarm.agent.controller import ESCAPES, PathFollower, Recovery, StuckDetector
 
 
 def drive(follower, x, y, yaw, seconds, dt=0.05):
@@ -85,3 +85,20 @@ def test_stuck_detector_needs_patience_and_commanded_motion():
     assert not s.update(6.5, 0.5, 0.0, 0.5, True)       # turning on the spot is going somewhere
     assert not s.update(7.0, 0.5, 0.0, 0.6, True)
     assert s.update(7.6, 0.52, 0.0, 0.6, True)
+
+
+def test_stuck_again_at_one_spot_the_escapes_take_turns_ending_with_forward():
+    r = Recovery(cruise_speed=1.0)
+    commands = []
+    t = 0.0
+    for _ in range(5):                 # wheels commanded, the robot going nowhere
+        while (started := r.update(t, 1.0, 2.0, 0.0, False, (1.0, 1.0))) is None:
+            t += 0.05
+        assert started == "stuck"
+        commands.append(r.command)
+        t = r.until
+    back, left, right, forward = (escape for escape, _ in ESCAPES)
+    assert commands == [back, left, right, forward, back]
+    while r.update(t, 5.0, 2.0, 0.0, False, (1.0, 1.0)) is None:   # stuck somewhere else
+        t += 0.05
+    assert r.command == back and r.escapes == 0
