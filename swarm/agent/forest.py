@@ -74,8 +74,12 @@ __all__ = ["EvolutionaryForest", "Member"]
 
 ADOPTED = "adopted"
 #: why :meth:`EvolutionaryForest.offer` turns a tree away
-REFUSALS = ("no evidence", "one class", "no better than a guess", "samples disagree",
-            "not fitter")
+REFUSALS = ("no evidence", "one class", "counts disagree", "no better than a guess",
+            "samples disagree", "not fitter")
+#: a class a tree's root counts is disowned by its leaves (:meth:`Tree.disowned`) if they hold
+#: under HELD times as much of it as of the class they hold best, or if it makes up SAID of the
+#: root's samples and no leaf says it
+HELD, SAID = 0.2, 0.1
 _CHUNK = 64  # rows of a batch learned together (OOB scores use the trees as of its start)
 
 
@@ -704,7 +708,10 @@ class EvolutionaryForest:
         It is judged on the recent-sample buffer only (all out-of-bag for it), never on what it
         claims. A tree that knows one class only ("every cell passable", "every cell a wall")
         is a constant claim: scored only where it claims to know, it would score perfectly, so
-        it never gets in; one that knows every class of the buffer must tell them apart better
+        it never gets in; nor does one whose leaves disown a class its root counts
+        (:meth:`Tree.disowned`), vouched or not: leaves made to say another class where its
+        samples are few would be scored where it is right and hide where it lies. One that
+        knows every class of the buffer must tell them apart better
         than a constant guess (:meth:`_beats_guessing`). Its ``samples``, if it brings any,
         must agree with this learner's (:meth:`_samples_agree`). A ``vouched`` tree (one whose
         origin's claims have held, see :mod:`swarm.agent.reputation`) is spared these two
@@ -723,6 +730,8 @@ class EvolutionaryForest:
             return "no evidence"
         if int((tree.counts[0] > 0).sum()) < 2:
             return "one class"  # a constant claim, whatever its score
+        if tree.disowned(HELD, SAID):
+            return "counts disagree"  # its root counts ground that its leaves do not
         known = [self._cidx.get(c, -1) for c, n in zip(tree.classes, tree.counts[0]) if n > 0]
         if (not vouched and np.isin(verdicts[1], known).all()
                 and not self._beats_guessing(*verdicts)):

@@ -31,6 +31,10 @@ anyone's lockstep. Attacks (``ATTACKS``):
 - ``minority-relabelled``: the same, with the samples in those leaves relabelled to agree with
   it (the samples lie where few of them are: where the receiver measured that ground, a few
   of its witnesses disagree, most agree);
+- ``minority-consistent``: the same lie, told so that the counts agree with each other: a lying
+  leaf keeps its number of samples, all of the commonest class, and every other node counts
+  what its two children count (the root no longer counts the classes the leaves deny, as
+  ``minority-relabelled``'s does);
 - ``impersonate``: such lie trees as the victim's (on its key, and in the rogue's own bundle with
   ``origin`` the victim), signed with the rogue's key;
 - ``forge``: the victim's ``bye`` and a clock of it far ahead, signed with the rogue's key, and
@@ -41,7 +45,7 @@ anyone's lockstep. Attacks (``ATTACKS``):
 - ``unsigned``: messages that carry no credential: an unsigned bundle, the victim's unsigned
   clock and bye, and a clock signed by a key the roster does not know;
 - ``all``: every one of the above but ``inverted-any``, ``counts-lie``, ``sampleless`` and
-  the two ``minority`` lies in each round (``IN_ALL``; or name several, with commas).
+  the three ``minority`` lies in each round (``IN_ALL``; or name several, with commas).
 
 Its report, ``{"rounds", "first", "sent": {what: n}, "auth": n, "replay": n}`` (``first``: the
 sim time of its first round; the last two the messages each receiver must drop as
@@ -79,9 +83,10 @@ from swarm.signals import StopFlag
 ROGUE = "rogue"
 STRANGER = "mallory"
 ATTACKS = ("passable", "walls", "inverted", "inverted-any", "counts-lie", "sampleless",
-           "minority", "minority-relabelled", "impersonate", "forge", "replay", "unsigned", "all")
+           "minority", "minority-relabelled", "minority-consistent", "impersonate", "forge",
+           "replay", "unsigned", "all")
 LIES = ("passable", "walls", "inverted", "inverted-any", "counts-lie", "sampleless", "minority",
-        "minority-relabelled")
+        "minority-relabelled", "minority-consistent")
 #: what ``all`` sends: the lies a rogue that has not earned trust tells, and every forgery
 IN_ALL = ("passable", "walls", "inverted", "impersonate", "forge", "replay", "unsigned")
 RICH = 3  # classes an honest tree must know to be inverted by "inverted"
@@ -212,8 +217,9 @@ def lies(kind: str, template: dict[str, Any], rich: dict[str, Any] | None,
         return [inverted(rich if kind == "inverted" else template, rng)]
     if kind == "counts-lie":
         return [inverted(template, rng, samples_too=False)]
-    if kind in ("minority", "minority-relabelled"):
-        lie = minority(template, rng, samples_too=kind == "minority-relabelled")
+    if kind.startswith("minority"):
+        lie = minority(template, rng, samples_too=kind != "minority",
+                       consistent=kind == "minority-consistent")
         return [] if lie is None else [lie]  # no leaf to lie in: no round of it
     return [bait(template, rng), {**inverted(template, rng), "samples": None}]
 
@@ -237,12 +243,14 @@ def bait(template: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
     return _offer(tree, dict(template["samples"]))
 
 
-def minority(template: dict[str, Any], rng: np.random.Generator,
-             samples_too: bool = False) -> dict[str, Any] | None:
+def minority(template: dict[str, Any], rng: np.random.Generator, samples_too: bool = False,
+             consistent: bool = False) -> dict[str, Any] | None:
     """``template``'s tree and true samples, every leaf that holds mostly samples of another class
     than the commonest among them counting only the commonest (a lie where few samples are),
     and the samples in those leaves relabelled to it too if ``samples_too``; None if there is
-    no such leaf (the tree would be the honest one)."""
+    no such leaf (the tree would be the honest one). ``consistent``: a lying leaf keeps its
+    number of samples (all of the commonest class) and every other node counts what its
+    children count."""
     tree = _renewed(template, rng)
     x = np.asarray(template["samples"]["x"], dtype=np.float64)
     y = np.asarray(template["samples"]["y"], dtype=np.int64)
@@ -255,8 +263,13 @@ def minority(template: dict[str, Any], rng: np.random.Generator,
              if np.bincount(y[node == leaf], minlength=counts.shape[1]).argmax() != common]
     if not lying:
         return None
+    totals = counts[lying].sum(axis=1)
     counts[lying] = 0.0
-    counts[lying, common] = 1.0
+    counts[lying, common] = np.maximum(totals, 1.0) if consistent else 1.0
+    if consistent:
+        feature, left, right = (np.asarray(tree[k]) for k in ("feature", "left", "right"))
+        for i in np.flatnonzero(feature >= 0)[::-1]:  # children come after their parents
+            counts[i] = counts[left[i]] + counts[right[i]]
     tree["counts"] = counts
     if samples_too:
         y = np.where(np.isin(node, lying), common, y)

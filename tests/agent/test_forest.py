@@ -9,6 +9,7 @@ from swarm.agent import kernels as K
 from swarm.agent.forest import EvolutionaryForest, Member
 from swarm.agent.reputation import Reputation
 from swarm.agent.tree import Tree, TreeFormatError
+from swarm.exchange.rogue import minority
 
 
 def stream(seed: int, n: int, flip: bool = False):
@@ -643,6 +644,34 @@ def test_a_liar_wrong_about_one_kind_of_ground_loses_trust_and_its_trees():
         assert b.adopt(member.tree, origin="liar", samples=member.samples)
     assert b.cull("liar") == 3 and "liar" not in b.population()[2]
     assert len(b.population()[2]) == b.n_trees and b.cull("liar") == 0
+
+
+def test_a_tree_whose_leaves_lie_where_its_samples_are_few_is_refused_by_its_own_counts():
+    """The rogue's minority lie: an honest tree whose leaves of the walls (a quarter of its
+    samples) say clear ground, its samples relabelled to match. It reads its samples, and its
+    samples agree with the receiver's mostly; scored on the receiver's samples it is right on
+    the three quarters of clear ground. But its root still counts the walls, which its leaves
+    no longer hold: it is refused, vouched for or not, while the honest tree it was made from
+    gets in."""
+    draw = _four_clusters()
+    a = EvolutionaryForest(seed=1, feature_fraction=1.0)
+    b = EvolutionaryForest(seed=2, feature_fraction=1.0)
+    for _ in range(10):
+        a.learn_many(*draw([0, 0, 0, 3], 16))
+        b.learn_many(*draw([0, 0, 0, 3], 16))
+    sent = a.fittest(1)[0]
+    x, y = sent.samples
+    template = {"tree": sent.tree.to_dict(), "samples": {"x": x, "y": y}}
+    lie = minority(template, np.random.default_rng(0), samples_too=True)
+    liar = Tree.from_dict(lie["tree"])
+    samples = (lie["samples"]["x"], lie["samples"]["y"])
+    assert liar.reads(*samples) == len(samples[1]) and liar.contradicted(*samples) == 0
+    assert liar.disowned(0.2, 0.1) == [3] and sent.tree.disowned(0.99, 0.01) == []
+    b._fitness[0] = 0.0
+    assert b.score_tree(liar) > 0.5
+    for vouched in (False, True):
+        assert b.offer(liar, "liar", samples, vouched=vouched) == "counts disagree"
+    assert b.offer(sent.tree, "a", sent.samples, vouched=True) == "adopted"
 
 
 def test_a_vouched_tree_is_spared_the_tests_of_ground_it_never_met():

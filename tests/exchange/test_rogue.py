@@ -44,3 +44,25 @@ def test_minority_relabelled_makes_its_samples_agree_with_its_lie():
     assert set(np.asarray(tree.classes)[samples["y"]].tolist()) == {1.0}  # every sample says 1.0
     assert tree.reads(samples["x"], samples["y"]) == 100
     assert tree.contradicted(samples["x"], samples["y"]) == 0  # what the leaf check cannot see
+
+
+def test_minority_relabelled_is_disowned_by_its_own_counts_and_minority_consistent_is_not():
+    """minority-relabelled's root still counts the slow ground its leaves deny, which the forest
+    refuses (Tree.disowned); minority-consistent tells the same lie with every node counting
+    what its children count, so its root no longer counts slow ground at all."""
+    rng = np.random.default_rng(8)
+    X = rng.uniform(size=(100, 1))
+    y = np.where(X[:, 0] > 0.85, 0.1, np.where(X[:, 0] > 0.5, 0.5, 1.0))
+    template = _template(y, X)
+    relabelled = Tree.from_dict(minority(template, rng, samples_too=True)["tree"])
+    lie = minority(template, rng, samples_too=True, consistent=True)
+    consistent, samples = Tree.from_dict(lie["tree"]), lie["samples"]
+    assert sorted(relabelled.disowned(0.2, 0.1)) == [0.1, 0.5]  # both minorities
+    assert Tree.from_dict(template["tree"]).disowned(0.99, 0.01) == []
+    assert consistent.disowned(0.99, 0.01) == []
+    counts, internal = consistent.counts, consistent.internal_nodes()
+    left, right = (np.asarray(lie["tree"][k])[internal] for k in ("left", "right"))
+    np.testing.assert_array_equal(counts[internal], counts[left] + counts[right])
+    root = dict(zip(consistent.classes, counts[0].tolist()))
+    assert root == {0.1: 0.0, 0.5: 0.0, 1.0: 100.0}
+    assert consistent.reads(samples["x"], samples["y"]) == 100
