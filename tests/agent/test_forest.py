@@ -616,17 +616,23 @@ def test_copies_of_a_lucky_claim_buy_no_trust():
     assert honest.trusts("honest")
 
 
-def test_a_liar_wrong_about_one_kind_of_ground_loses_trust_and_its_trees():
-    """Samples right about the ground most of them are on and relabelled on the rest: most
-    witnesses agree, those of the relabelled kind (their own labels, ``witness_labels``) do not,
-    and the origin is not trusted. Its trees adopted before are culled: children of the fittest
-    others take their places, and the population keeps its size."""
+def _both_on_clear_ground_and_walls():
+    """Two learners that met the same ground: three quarters clear (class 0), a quarter walls."""
     draw = _four_clusters()
     a = EvolutionaryForest(seed=1, feature_fraction=1.0)
     b = EvolutionaryForest(seed=2, feature_fraction=1.0)
     for _ in range(10):
         a.learn_many(*draw([0, 0, 0, 3], 16))
         b.learn_many(*draw([0, 0, 0, 3], 16))
+    return a, b
+
+
+def test_a_liar_wrong_about_one_kind_of_ground_loses_trust_and_its_trees():
+    """Samples right about the ground most of them are on and relabelled on the rest: most
+    witnesses agree, those of the relabelled kind (their own labels, ``witness_labels``) do not,
+    and the origin is not trusted. Its trees adopted before are culled: children of the fittest
+    others take their places, and the population keeps its size."""
+    a, b = _both_on_clear_ground_and_walls()
     sent = a.fittest(1)[0]
     x, y = sent.samples
     witnesses, agreed = b.claims(sent.tree, x, y, radius=0.25)
@@ -653,12 +659,7 @@ def test_a_tree_whose_leaves_lie_where_its_samples_are_few_is_refused_by_its_own
     the three quarters of clear ground. But its root still counts the walls, which its leaves
     no longer hold: it is refused, vouched for or not, while the honest tree it was made from
     gets in."""
-    draw = _four_clusters()
-    a = EvolutionaryForest(seed=1, feature_fraction=1.0)
-    b = EvolutionaryForest(seed=2, feature_fraction=1.0)
-    for _ in range(10):
-        a.learn_many(*draw([0, 0, 0, 3], 16))
-        b.learn_many(*draw([0, 0, 0, 3], 16))
+    a, b = _both_on_clear_ground_and_walls()
     sent = a.fittest(1)[0]
     x, y = sent.samples
     template = {"tree": sent.tree.to_dict(), "samples": {"x": x, "y": y}}
