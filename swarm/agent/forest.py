@@ -78,7 +78,7 @@ REFUSALS = ("no evidence", "one class", "counts disagree", "no better than a gue
             "samples disagree", "not fitter")
 #: a class a tree's root counts is disowned by its leaves (:meth:`Tree.disowned`) if they hold
 #: under HELD times as much of it as of the class they hold best, or if it makes up SAID of the
-#: root's samples and no leaf says it
+#: root's samples (5 at least) and no leaf says it
 HELD, SAID = 0.2, 0.1
 _CHUNK = 64  # rows of a batch learned together (OOB scores use the trees as of its start)
 

@@ -307,20 +307,21 @@ class Tree:
         known = c.sum(axis=1) > 0
         return int((known & (c.argmax(axis=1) == np.asarray(yi, dtype=np.int64))).sum())
 
-    def disowned(self, held: float, share: float) -> list[Any]:
+    def disowned(self, held: float, share: float, least: int = 5) -> list[Any]:
         """The classes that the root counts and the leaves disown: they hold less than ``held``
         times the share of its root count that the best-held class keeps, or it makes up
-        ``share`` of the root's samples and no leaf says it.
+        ``share`` of the root's samples, ``least`` samples at least, and no leaf says it.
 
         A sample is counted in every node on its path and a split counts again only the samples
         the reservoir still holds, so the leaves of an honest tree hold its classes alike (worst
         class against best: at least 0.92 in 520 trees offered by robots on corridor and
         islands, 0.31 after 10,000 samples of a two-class stream), and splitting on entropy sets
-        apart a class with such a share wherever it looks different (in 1,040 such trees, no
-        class of more than 8.2% went unsaid). A tree whose leaves were made to say another
-        class where its samples are few (the rogue's minority lies) still counts that class at
-        its root: of 47 such trees, 45 hold it under a fifth as well as their best, 39 of them
-        never say a class of more than a tenth, and every one does one or the other."""
+        apart a class of some samples wherever it looks different (in 1,040 such trees, no
+        class of more than 8.2% went unsaid; a young tree of one split may not say 2 samples
+        of 16). A tree whose leaves were made to say another class where its samples are few
+        (the rogue's minority lies) still counts that class at its root: of 47 such trees, 45
+        hold it under a fifth as well as their best, and the other two never say a class of
+        16 samples of 70."""
         if not self.classes:
             return []
         root = self._counts[0]
@@ -332,8 +333,8 @@ class Tree:
         kept[counted] = leaves.sum(axis=0)[counted] / root[counted]
         said = set(leaves.argmax(axis=1).tolist())
         return [c for j, c in enumerate(self.classes) if counted[j] and (
-            kept[j] < held * kept[counted].max() or (root[j] >= share * root.sum()
-                                                     and j not in said))]
+            kept[j] < held * kept[counted].max()
+            or (root[j] >= max(share * root.sum(), least) and j not in said))]
 
     def contradicted(self, X: Any, yi: Any) -> int:
         """How many rows of ``X`` reach a leaf whose most frequent class (by its counts) fewer of
