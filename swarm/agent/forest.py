@@ -77,9 +77,8 @@ ADOPTED = "adopted"
 REFUSALS = ("no evidence", "one class", "counts disagree", "no better than a guess",
             "samples disagree", "not fitter")
 #: a class a tree's root counts is disowned by its leaves (:meth:`Tree.disowned`) if they hold
-#: under HELD times as much of it as of the class they hold best, or if it makes up SAID of the
-#: root's samples (5 at least) and no leaf says it
-HELD, SAID = 0.2, 0.1
+#: under HELD times as much of it as of the class they hold best
+HELD = 0.4
 _CHUNK = 64  # rows of a batch learned together (OOB scores use the trees as of its start)
 
 
@@ -730,7 +729,7 @@ class EvolutionaryForest:
             return "no evidence"
         if int((tree.counts[0] > 0).sum()) < 2:
             return "one class"  # a constant claim, whatever its score
-        if tree.disowned(HELD, SAID):
+        if tree.disowned(HELD):
             return "counts disagree"  # its root counts ground that its leaves do not
         known = [self._cidx.get(c, -1) for c, n in zip(tree.classes, tree.counts[0]) if n > 0]
         if (not vouched and np.isin(verdicts[1], known).all()

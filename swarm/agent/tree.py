@@ -307,34 +307,26 @@ class Tree:
         known = c.sum(axis=1) > 0
         return int((known & (c.argmax(axis=1) == np.asarray(yi, dtype=np.int64))).sum())
 
-    def disowned(self, held: float, share: float, least: int = 5) -> list[Any]:
+    def disowned(self, held: float) -> list[Any]:
         """The classes that the root counts and the leaves disown: they hold less than ``held``
-        times the share of its root count that the best-held class keeps, or it makes up
-        ``share`` of the root's samples, ``least`` samples at least, and no leaf says it.
+        times the share of its root count that the best-held class keeps.
 
         A sample is counted in every node on its path and a split counts again only the samples
         the reservoir still holds, so the leaves of an honest tree hold its classes alike (worst
-        class against best: at least 0.92 in 520 trees offered by robots on corridor and
-        islands, 0.31 after 10,000 samples of a two-class stream), and splitting on entropy sets
-        apart a class of some samples wherever it looks different (in 1,040 such trees, no
-        class of more than 8.2% went unsaid; a young tree of one split may not say 2 samples
-        of 16). A tree whose leaves were made to say another class where its samples are few
-        (the rogue's minority lies) still counts that class at its root: of 47 such trees, 45
-        hold it under a fifth as well as their best, and the other two never say a class of
-        16 samples of 70."""
+        class against best: at least 0.92 in 1,040 trees offered by robots on the reference
+        maps, 0.48 and 0.31 after 3,000 and 10,000 samples of a two-class stream). A tree whose
+        leaves were made to say another class where its samples are few (the rogue's minority
+        lies) still counts that class at its root: 0 in 33 of 47 such trees, at most 0.31."""
         if not self.classes:
             return []
         root = self._counts[0]
         counted = root > 0
         if not counted.any():
             return []
-        leaves = self._counts[self.leaves()]
         kept = np.zeros_like(root)
-        kept[counted] = leaves.sum(axis=0)[counted] / root[counted]
-        said = set(leaves.argmax(axis=1).tolist())
-        return [c for j, c in enumerate(self.classes) if counted[j] and (
-            kept[j] < held * kept[counted].max()
-            or (root[j] >= max(share * root.sum(), least) and j not in said))]
+        kept[counted] = self._counts[self.leaves()].sum(axis=0)[counted] / root[counted]
+        return [c for j, c in enumerate(self.classes)
+                if counted[j] and kept[j] < held * kept[counted].max()]
 
     def contradicted(self, X: Any, yi: Any) -> int:
         """How many rows of ``X`` reach a leaf whose most frequent class (by its counts) fewer of

@@ -667,7 +667,7 @@ def test_a_tree_whose_leaves_lie_where_its_samples_are_few_is_refused_by_its_own
     liar = Tree.from_dict(lie["tree"])
     samples = (lie["samples"]["x"], lie["samples"]["y"])
     assert liar.reads(*samples) == len(samples[1]) and liar.contradicted(*samples) == 0
-    assert liar.disowned(0.2, 0.1) == [3] and sent.tree.disowned(0.99, 0.01) == []
+    assert liar.disowned(0.4) == [3] and sent.tree.disowned(0.99) == []
     b._fitness[0] = 0.0
     assert b.score_tree(liar) > 0.5
     for vouched in (False, True):

@@ -57,9 +57,9 @@ def test_minority_relabelled_is_disowned_by_its_own_counts_and_minority_consiste
     relabelled = Tree.from_dict(minority(template, rng, samples_too=True)["tree"])
     lie = minority(template, rng, samples_too=True, consistent=True)
     consistent, samples = Tree.from_dict(lie["tree"]), lie["samples"]
-    assert sorted(relabelled.disowned(0.2, 0.1)) == [0.1, 0.5]  # both minorities
-    assert Tree.from_dict(template["tree"]).disowned(0.99, 0.01) == []
-    assert consistent.disowned(0.99, 0.01) == []
+    assert sorted(relabelled.disowned(0.4)) == [0.1, 0.5]  # both minorities
+    assert Tree.from_dict(template["tree"]).disowned(0.99) == []
+    assert consistent.disowned(0.99) == []
     counts, internal = consistent.counts, consistent.internal_nodes()
     left, right = (np.asarray(lie["tree"][k])[internal] for k in ("left", "right"))
     np.testing.assert_array_equal(counts[internal], counts[left] + counts[right])
