@@ -309,12 +309,13 @@ class Tree:
 
     def disowned(self, held: float) -> list[Any]:
         """The classes that the root counts and the leaves disown: they hold less than ``held``
-        times the share of its root count that the best-held class keeps, by more than a sample.
+        times the share of its root count that the best-held class keeps (a class of one sample
+        is never disowned: a split may leave it out).
 
         A sample is counted in every node on its path and a split counts again only the samples
         the reservoir still holds, so the leaves of an honest tree hold its classes alike (worst
-        class against best: at least 0.92 in 1,040 trees offered by robots on the reference
-        maps, but for a class of one sample that a split left out; 0.48 and 0.31 after 3,000 and
+        class against best: at least 0.92 in 549 trees offered by robots on corridor and
+        islands, but for a class of one sample that a split left out; 0.48 and 0.31 after 3,000 and
         10,000 samples of a two-class stream). A tree whose leaves were made to say another
         class where its samples are few (the rogue's minority lies) still counts that class at
         its root: 0 in 33 of 47 such trees, at most 0.31 (5 samples of 16)."""
@@ -327,7 +328,7 @@ class Tree:
         held_n = self._counts[self.leaves()].sum(axis=0)
         best = (held_n[counted] / root[counted]).max()
         return [c for j, c in enumerate(self.classes)
-                if counted[j] and held_n[j] + 1.0 < held * best * root[j]]
+                if root[j] > 1 and held_n[j] < held * best * root[j]]
 
     def contradicted(self, X: Any, yi: Any) -> int:
         """How many rows of ``X`` reach a leaf whose most frequent class (by its counts) fewer of
