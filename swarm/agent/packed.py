@@ -165,9 +165,8 @@ class PackedForest:
         else:
             resX, resn, h, origin = near
             voters, w = K.fittest(fitness, n_voters)
-            _, group = np.unique(origin[voters], return_inverse=True)
-            group = group.astype(np.int64)
-            S, which, starts = K.near_samples(resX, resn, voters, group, int(group.max()) + 1)
+            group = np.ascontiguousarray(origin[voters], dtype=np.int64)
+            S, which, starts = K.near_samples(resX, resn, voters, group, int(origin.max()) + 1)
             votes = K.vote_near(Xg, voters, w, S, which, starts, group, h, class_quorum,
                                 self.nodes, self.thr, self.tcols, self.counts)
         if votes.shape[1] <= K.FEW:

@@ -319,8 +319,6 @@ class Tree:
         10,000 samples of a two-class stream). A tree whose leaves were made to say another
         class where its samples are few (the rogue's minority lies) still counts that class at
         its root: 0 in 33 of 47 such trees, at most 0.31 (5 samples of 16)."""
-        if not self.classes:
-            return []
         root = self._counts[0]
         counted = root > 0
         if not counted.any():
