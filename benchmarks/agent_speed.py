@@ -2,19 +2,23 @@
 time goes (physics, sensing, learning, planning, control, telemetry).
 
     .venv/bin/python benchmarks/agent_speed.py [--map bands] [--robot 0] [--mode solo]
-        [--seconds 120] [--no-telemetry]
+        [--seconds 120] [--no-telemetry] [--rounds 7]
 
 Bare physics is `mujoco.mj_step` on the agent's own model for the same number of physics steps.
 Times are this process's CPU time (on a shared machine, wall time depends on what else runs
-meanwhile, and the agent and bare physics run at different moments). The forest's compiled
-kernels are loaded (or, the first time on a machine, compiled) before the
-run and that time is printed apart. Target: the whole agent keeps at least 60% of bare physics
-speed.
+meanwhile). The machine's speed drifts by a tenth or more from one run to the next, so the
+share is measured in ``--rounds`` rounds, each the agent's run as it ships (no timers in it)
+and right after it bare physics, and the median of the rounds' shares is the figure. A last
+run with every part of a tick timed gives where the time goes (its timers cost time too, so
+its own total is longer). The forest's compiled kernels are loaded (or, the first time on a
+machine, compiled) before the runs and that time is printed apart. Target: the whole agent
+keeps at least 60% of bare physics speed.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import tempfile
 import time
 from collections import defaultdict
@@ -57,6 +61,7 @@ def parse_args() -> argparse.Namespace:
     p.add_argument("--mode", default="solo")
     p.add_argument("--seconds", type=float, default=120.0, help="sim seconds of the agent run")
     p.add_argument("--no-telemetry", action="store_true")
+    p.add_argument("--rounds", type=int, default=7, help="agent and bare physics runs, in turns")
     return p.parse_args()
 
 
@@ -82,12 +87,13 @@ def instrument(world: World, agent: Agent, spent: dict[str, float]) -> None:
     world.step = timed(spent, "world step", world.step)
 
 
-def run_counted(agent: Agent, spent: dict[str, float]) -> tuple[Record, float]:
-    """The agent's run and its CPU seconds, with every ``mj_step`` timed and counted."""
-    timed_step = timed(spent, "physics", PHYSICS_STEP)
+def run_counted(agent: Agent, spent: dict[str, float], time_physics: bool) -> tuple[Record, float]:
+    """The agent's run and its CPU seconds, with every ``mj_step`` counted (in ``spent["steps"]``)
+    and, if ``time_physics``, timed."""
+    step = timed(spent, "physics", PHYSICS_STEP) if time_physics else PHYSICS_STEP
 
     def counted_step(model, data, nstep=1):
-        timed_step(model, data, nstep=nstep)
+        step(model, data, nstep=nstep)
         spent["steps"] += nstep
 
     world_module.mujoco.mj_step = counted_step
@@ -112,7 +118,6 @@ def row(part: str, seconds: float, total: float) -> str:
 def print_breakdown(spent: dict[str, float], total: float) -> None:
     """Where a tick's time goes: physics, the rest of the world step, each wrapped part."""
     physics = spent.pop("physics")
-    print("\nwhere a tick's time goes:")
     print(row("physics (mj_step)", physics, total))
     step_rest = spent.pop("world step") - physics
     print(row("world step beside physics", step_rest, total))
@@ -124,25 +129,41 @@ def print_breakdown(spent: dict[str, float], total: float) -> None:
     print(row("loop and the rest", total - physics - step_rest - sum(spent.values()), total))
 
 
+def share_round(args: argparse.Namespace, world_map: Map) -> tuple[float, float, int]:
+    """One round: the agent's run with no timers, then bare physics for as many steps; the CPU
+    seconds of each and the number of steps."""
+    world, agent = make_agent(args, world_map)
+    counted: dict[str, float] = defaultdict(float)
+    total = run_counted(agent, counted, time_physics=False)[1]
+    steps = int(counted["steps"])
+    return total, bare_seconds(world_map, args.robot, steps), steps
+
+
 def main() -> None:
     args = parse_args()
-    print(f"the forest's kernels compiled or loaded in {kernels.warm():.1f} s (before the run)")
+    if args.rounds < 1:
+        raise SystemExit("--rounds must be at least 1")
+    print(f"the forest's kernels compiled or loaded in {kernels.warm():.1f} s (before the runs)")
     world_map = load_map(args.map)
+    shares = []
+    for k in range(args.rounds):
+        total, bare_time, steps = share_round(args, world_map)
+        shares.append(100 * bare_time / total)
+        print(f"round {k + 1}: bare mj_step {steps / bare_time:6.0f} steps/s, whole agent "
+              f"{steps / total:6.0f} steps/s: {shares[-1]:.1f}%", flush=True)
+
     world, agent = make_agent(args, world_map)
     spent: dict[str, float] = defaultdict(float)
     instrument(world, agent, spent)
-    record, total = run_counted(agent, spent)
+    record, total = run_counted(agent, spent, time_physics=True)
     steps = int(spent.pop("steps"))
-    sim = record.sim_time
-    bare_time = bare_seconds(world_map, args.robot, steps)
-
-    print(f"map {args.map}, robot {args.robot}, mode {args.mode}: {sim:.1f} s of sim time, "
-          f"{steps} physics steps, {record.samples} samples, status {record.status}")
-    print(f"bare mj_step : {steps / bare_time:9.0f} steps/s  {sim / bare_time:7.1f}x real time")
-    print(f"whole agent  : {steps / total:9.0f} steps/s  {sim / total:7.1f}x real time")
-    print(f"the agent keeps {100 * bare_time / total:.1f}% of bare physics speed (target >= 60%)")
+    print(f"map {args.map}, robot {args.robot}, mode {args.mode}: {record.sim_time:.1f} s of sim "
+          f"time, {steps} physics steps, {record.samples} samples, status {record.status}")
+    print(f"the agent keeps {statistics.median(shares):.1f}% of bare physics speed, median of "
+          f"{args.rounds} rounds (range {min(shares):.1f} to {max(shares):.1f}%; target >= 60%)")
+    print(f"\nwhere a tick's time goes (a run with every part timed: {total:.3f} s in all, "
+          f"{record.sim_time / total:.1f}x real time):")
     print_breakdown(spent, total)
-
 
 if __name__ == "__main__":
     main()

@@ -139,8 +139,10 @@ def sample_appearance(types: np.ndarray, rng: np.random.Generator) -> np.ndarray
 
 def look(appearance: np.ndarray, rng: np.random.Generator, noise: float = LOOK_NOISE) -> np.ndarray:
     """One noisy look at cells whose mean appearance is given (float32, same shape)."""
-    noisy = appearance + noise * rng.standard_normal(appearance.shape)
-    return np.clip(noisy, 0.0, 1.0).astype(np.float32)
+    noisy = rng.standard_normal(appearance.shape)
+    noisy *= noise                      # in place: the belief looks at all 6,400 cells at once
+    noisy += appearance
+    return np.clip(noisy, 0.0, 1.0, out=noisy).astype(np.float32)
 
 
 def kp_class_index(kp: np.ndarray) -> np.ndarray:
