@@ -11,8 +11,9 @@ the blueprint of :mod:`swarm.view`. Entity paths, in metres with north up:
   of ``truth``), the time series of :data:`SERIES` and ``events`` (a text log).
 
 Each robot has its own colour (:func:`swarm.world.render.robot_colour`) on everything it logs,
-and its id as the name of its series. Calls are batched where they come often (poses, series):
-one log call costs about 40 us.
+and its id as the name of its series. Calls are batched where they come often (poses, series,
+belief images): one log call costs about 40 us alone, and several times that between physics
+steps (the interpreter's caches run cold), against about 20 us an image sent in a batch of 10.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from swarm.world.render import kp_grey, robot_colour
 APPLICATION_ID = "swarm"
 TIMELINE = "sim_time"
 TRAJECTORY_EVERY = 8        # poses between re-logs of the whole trajectory (its size grows)
-BATCH = 20                  # points of a time series (or poses) sent together at most ...
+BATCH = 100                 # points of a time series (poses, belief images) sent together ...
 BATCH_WALL = 0.5            # ... or after this many wall seconds (a run watched at --pace 1)
 ARROW_M = 2.0               # length of the pose arrow
 SERIES = {
@@ -185,6 +186,8 @@ class Recorder:
         self._time = 0.0                        # of the latest pose
         self._poses: list[tuple[float, float, float, float]] = []
         self._series: dict[str, list[tuple[float, float]]] = {name: [] for name in SERIES}
+        self._beliefs: list[tuple[float, np.ndarray]] = []
+        self._strips: dict[str, list[tuple[float, np.ndarray]]] = {"trajectory": [], "path": []}
         self._sent = wallclock.monotonic()
         self._style()
 
@@ -246,15 +249,17 @@ class Recorder:
         self._trajectory.append((x, y))
         self._time = time
         if len(self._trajectory) % TRAJECTORY_EVERY == 1:
-            self._log("trajectory", self._rr.LineStrips2D([self._trajectory]), time)
+            self._strips["trajectory"].append((time, np.array(self._trajectory)))
         self._send_if_due()
 
     def path(self, time: float, waypoints: np.ndarray) -> None:
-        self._log("path", self._rr.LineStrips2D([waypoints]), time)
+        self._strips["path"].append((time, np.array(waypoints, dtype=float).reshape(-1, 2)))
+        self._send_if_due()
 
     def belief(self, time: float, expected_kp: np.ndarray) -> None:
         """Expected passability of every cell, in the greys of the true map."""
-        self._log("belief", self._rr.Image(np.ascontiguousarray(kp_grey(expected_kp)[::-1])), time)
+        self._beliefs.append((time, kp_grey(expected_kp)[::-1]))
+        self._send_if_due()
 
     def forest(self, time: float, best: float, mean: float, size: float) -> None:
         """Best and mean fitness and mean tree size of the forest."""
@@ -273,17 +278,20 @@ class Recorder:
 
     def close(self) -> None:
         if self._trajectory:
-            self._log("trajectory", self._rr.LineStrips2D([self._trajectory]), self._time)
+            self._strips["trajectory"].append((self._time, np.array(self._trajectory)))
         self._send()
         self._rec.flush()
 
     def _send_if_due(self) -> None:
-        longest = max(len(self._poses), *(len(v) for v in self._series.values()))
+        longest = max(len(self._poses), len(self._beliefs),
+                      *(len(v) for v in self._strips.values()),
+                      *(len(v) for v in self._series.values()))
         if longest >= BATCH or wallclock.monotonic() - self._sent >= BATCH_WALL:
             self._send()
 
     def _send(self) -> None:
-        """Send the poses and series points gathered so far, one columnar send per entity."""
+        """Send the poses, belief images, strips and series points gathered so far, one columnar
+        send per entity."""
         rr = self._rr
         self._sent = wallclock.monotonic()
         if self._poses:
@@ -294,6 +302,23 @@ class Recorder:
                 columns=rr.Arrows2D.columns(
                     origins=np.stack([x, y], axis=1),
                     vectors=ARROW_M * np.stack([np.cos(yaw), np.sin(yaw)], axis=1)))
+        if self._beliefs:
+            times, images = zip(*self._beliefs, strict=True)
+            self._beliefs = []
+            height, width = images[0].shape
+            form = rr.components.ImageFormat(width=width, height=height, color_model="L",
+                                             channel_datatype="U8")
+            self._rec.send_columns(
+                f"{self._root}/belief", indexes=[rr.TimeColumn(TIMELINE, duration=times)],
+                columns=rr.Image.columns(buffer=np.stack(images).reshape(len(images), -1),
+                                         format=[form] * len(images)))
+        for name, strips in self._strips.items():
+            if strips:
+                times, lines = zip(*strips, strict=True)
+                strips.clear()
+                self._rec.send_columns(
+                    f"{self._root}/{name}", indexes=[rr.TimeColumn(TIMELINE, duration=times)],
+                    columns=rr.LineStrips2D.columns(strips=lines).partition([1] * len(lines)))
         for name, points in self._series.items():
             if points:
                 t, values = np.array(points).T

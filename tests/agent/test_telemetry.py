@@ -104,6 +104,17 @@ def test_a_recorded_robot_does_what_an_unrecorded_one_does_and_the_recording_sho
     strips = components(rows[f"{me}/trajectory"], "LineStrips2D:strips")
     assert len(strips[-1][0]) >= len(strips[0][0]) > 0     # the whole way so far, growing
 
+    beliefs = [row for row in rows[f"{me}/belief"] if "Image:buffer" in row]
+    times = [row["sim_time"] for row in beliefs]
+    assert len(beliefs) >= 2 and times == sorted(times) and times[-1] >= recorded.goal_times[0]
+    assert set(times) <= {t for t, _ in recorded.accuracy}      # logged as the belief changed
+    greys = set(kp_grey(np.array([0.0, 1.0])).tolist())
+    images = [np.ravel(row["Image:buffer"]) for row in beliefs]
+    for image in images:         # each an image of the map, in the greys of the true map's
+        assert image.size == world_map.kp.size
+        assert min(greys) <= image.min() <= image.max() <= max(greys)
+    assert len({image.tobytes() for image in images}) >= 2      # a belief that learns
+
     for name in SERIES:
         series = rows[f"{me}/{name}"]
         assert components(series, "SeriesLines:names") == [[f"robot{ROBOT}"]], name
