@@ -4,15 +4,16 @@ time goes (physics, sensing, learning, planning, control, telemetry).
     .venv/bin/python benchmarks/agent_speed.py [--map bands] [--robot 0] [--mode solo]
         [--seconds 120] [--no-telemetry] [--rounds 7]
 
-Bare physics is `mujoco.mj_step` on the agent's own model for the same number of physics steps.
-Times are this process's CPU time (on a shared machine, wall time depends on what else runs
-meanwhile). The machine's speed drifts by a tenth or more from one run to the next, so the
-share is measured in ``--rounds`` rounds, each the agent's run as it ships (no timers in it)
-and right after it bare physics, and the median of the rounds' shares is the figure. A last
-run with every part of a tick timed gives where the time goes (its timers cost time too, so
-its own total is longer). The forest's compiled kernels are loaded (or, the first time on a
-machine, compiled) before the runs and that time is printed apart. Target: the whole agent
-keeps at least 60% of bare physics speed.
+Bare physics is `mujoco.mj_step` on the agent's own model (a world of its own, wheels turning)
+for the same number of physics steps. Times are this process's CPU time. The machine's speed
+drifts by a tenth or more from one second to the next, so bare physics runs in turns with the
+agent: each time the agent has stepped ``CHUNK`` physics steps, bare physics steps as many
+(timed, and taken out of the agent's time), so that both meet the machine in the same state.
+The agent runs as it ships (no timers but that one), ``--rounds`` times, and the median of the
+rounds' shares is the figure. A last run with every part of a tick timed gives where the time
+goes (its timers cost time too, so its own total is longer). The forest's compiled kernels are
+loaded (or, the first time on a machine, compiled) before the runs and that time is printed
+apart. Target: the whole agent keeps at least 60% of bare physics speed.
 """
 
 from __future__ import annotations
@@ -87,28 +88,45 @@ def instrument(world: World, agent: Agent, spent: dict[str, float]) -> None:
     world.step = timed(spent, "world step", world.step)
 
 
-def run_counted(agent: Agent, spent: dict[str, float], time_physics: bool) -> tuple[Record, float]:
+CHUNK = 2048  # physics steps of the agent between turns of bare physics (about 30 ms of CPU)
+
+
+def run_counted(agent: Agent, spent: dict[str, float], time_physics: bool = False,
+                bare: World | None = None) -> tuple[Record, float]:
     """The agent's run and its CPU seconds, with every ``mj_step`` counted (in ``spent["steps"]``)
-    and, if ``time_physics``, timed."""
+    and, if ``time_physics``, timed. With a ``bare`` world, bare physics takes its turns (its
+    CPU seconds in ``spent["bare"]``, not in the agent's)."""
     step = timed(spent, "physics", PHYSICS_STEP) if time_physics else PHYSICS_STEP
+
+    def bare_turn() -> None:
+        due = int(spent["steps"] - spent["bare steps"])
+        spent["bare"] += cpu_seconds(PHYSICS_STEP, bare.model, bare.data, nstep=due)[1]
+        spent["bare steps"] += due
 
     def counted_step(model, data, nstep=1):
         step(model, data, nstep=nstep)
         spent["steps"] += nstep
+        if bare is not None and spent["steps"] - spent["bare steps"] >= CHUNK:
+            bare_turn()
 
     world_module.mujoco.mj_step = counted_step
     try:
-        return cpu_seconds(agent.run)
+        record, total = cpu_seconds(agent.run)
     finally:
         world_module.mujoco.mj_step = PHYSICS_STEP
+    if bare is None:
+        return record, total
+    total -= spent["bare"]
+    bare_turn()
+    return record, total
 
 
-def bare_seconds(world_map: Map, robot: int, steps: int) -> float:
-    """CPU seconds of ``steps`` bare physics steps on the agent's model, wheels turning."""
+def bare_world(world_map: Map, robot: int) -> World:
+    """A world of the agent's model for bare physics, its wheels turning at full speed."""
     bare = World(world_map, start=robot, seed=0)
     bare.reset()
     bare.data.ctrl[:] = 1.0 / world_module.WHEEL_RADIUS
-    return cpu_seconds(PHYSICS_STEP, bare.model, bare.data, nstep=steps)[1]
+    return bare
 
 
 def row(part: str, seconds: float, total: float) -> str:
@@ -130,13 +148,12 @@ def print_breakdown(spent: dict[str, float], total: float) -> None:
 
 
 def share_round(args: argparse.Namespace, world_map: Map) -> tuple[float, float, int]:
-    """One round: the agent's run with no timers, then bare physics for as many steps; the CPU
-    seconds of each and the number of steps."""
+    """One round: the agent's run with bare physics in turns; the CPU seconds of each and the
+    number of steps."""
     world, agent = make_agent(args, world_map)
     counted: dict[str, float] = defaultdict(float)
-    total = run_counted(agent, counted, time_physics=False)[1]
-    steps = int(counted["steps"])
-    return total, bare_seconds(world_map, args.robot, steps), steps
+    total = run_counted(agent, counted, bare=bare_world(world_map, args.robot))[1]
+    return total, counted["bare"], int(counted["steps"])
 
 
 def main() -> None:
