@@ -32,11 +32,13 @@ REPORT = "rogue.json"  # the rogue's report, in the run's folder
 
 def run(out: Path, map_name: str, seed: int, time_limit: float, attack: str | None = None,
         rate: float = 1.0, until: float = float("inf"),
-        config: Path | None = None, pace: float | None = None) -> dict[str, Any]:
+        config: Path | None = None, pace: float | None = None,
+        member: bool = False) -> dict[str, Any]:
     """One run (``attack`` None: the honest robots alone); its records and the rogue's report.
     ``config``: a TOML file for the robots (``swarm agent --config``); ``pace``: their sim s
     per wall s at most (``--pace``: the rogue joins a running swarm, and unpaced robots may run
-    most of a short run while it starts)."""
+    most of a short run while it starts); ``member``: the rogue keeps the lockstep as a member
+    (``--member``: the robots wait for it from the start, and the run depends on seeds only)."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "launch.json").unlink(missing_ok=True)
     keys = provision(out / "keys", [*(f"robot{i}" for i in range(ROBOTS)), ROGUE]).parent
@@ -49,14 +51,15 @@ def run(out: Path, map_name: str, seed: int, time_limit: float, attack: str | No
     def honest() -> None:
         result["code"], result["records"] = launch(ROBOTS, agent_args, out, swarm_id, echo=False,
                                                    timeout=WALL_LIMIT, keys=keys,
-                                                   extra_peers=int(attack == SILENT))
+                                                   extra_peers=int(attack == SILENT or
+                                                                   attack is not None and member))
 
     thread = threading.Thread(target=honest)
     thread.start()
     rogue = report = None
     try:
         if attack is not None:
-            rogue = _start_rogue(out, swarm_id, keys, attack, rate, until, thread)
+            rogue = _start_rogue(out, swarm_id, keys, attack, rate, until, thread, member)
     finally:
         thread.join()
         if rogue is not None:
@@ -67,7 +70,7 @@ def run(out: Path, map_name: str, seed: int, time_limit: float, attack: str | No
 
 
 def _start_rogue(out: Path, swarm_id: str, keys: Path, attack: str, rate: float, until: float,
-                 honest: threading.Thread) -> subprocess.Popen | None:
+                 honest: threading.Thread, member: bool = False) -> subprocess.Popen | None:
     plan = out / "launch.json"
     while not plan.exists() and honest.is_alive():
         time.sleep(0.02)
@@ -80,7 +83,8 @@ def _start_rogue(out: Path, swarm_id: str, keys: Path, attack: str, rate: float,
     else:
         (out / REPORT).unlink(missing_ok=True)
         argv = [sys.executable, "-m", "swarm.exchange.rogue", attack, *common, "--rate",
-                str(rate), "--until", str(until), "--report", str(out / REPORT)]
+                str(rate), "--until", str(until), "--report", str(out / REPORT),
+                *(["--member"] if member else [])]
     log = open(out / "rogue.log", "w")  # noqa: SIM115 - the child owns it
     return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
 

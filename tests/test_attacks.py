@@ -87,3 +87,30 @@ def test_a_lying_rogue_gets_nothing_in(tmp_path):
             assert attacked["peers"]["rogue"]["adopted"] == 0, lies
             for why in refusals:
                 assert attacked["refused"].get(why, 0) > honest["refused"].get(why, 0), (lies, why)
+
+
+@pytest.mark.timeout(200)
+def test_a_rogue_member_in_lockstep_makes_an_attack_repeat_run_for_run(tmp_path):
+    """A rogue outside the lockstep sends when its wall clock lets it, so which of its lies a
+    robot takes, and when, changes from run to run. Kept in step as a member (``--member``), it
+    sends each round at a share instant, cut from the bundles the robots adopt there: the
+    minority lie that gets in (islands, 10x) gets into the same robots at the same sim times,
+    and what every robot does is the same in two runs."""
+    runs = [attack.run(tmp_path / f"run{k}", "islands", 1, 90.0, "minority-consistent",
+                       rate=10.0, member=True) for k in range(2)]  # fmt: skip
+    assert all(r["code"] == 0 for r in runs)
+    first, second = ([behaviour(record) for record in r["records"]] for r in runs)
+    assert sum(r["peers"]["rogue"]["adopted"] for r in runs[0]["records"]) > 0
+    assert first == second
+    assert runs[0]["rogue"]["rounds"] == runs[1]["rogue"]["rounds"] > 0
+
+
+def behaviour(record: dict) -> dict:
+    """A robot record without what depends on the machine's speed or the wall clock (when it
+    saw a peer leave, whose bye comes at a wall-clock moment)."""
+    kept = {k: v for k, v in record.items()
+            if k not in ("wall_time", "max_lag", "network", "determinism")}
+    kept["adoptions"] = [t for t, _unix in record["adoptions"]]
+    kept["peers"] = {p: {k: v for k, v in seen.items() if k != "left"}
+                     for p, seen in record["peers"].items()}
+    return kept

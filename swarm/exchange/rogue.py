@@ -2,13 +2,17 @@
 holds the key of one roster member (``rogue``: a member that lies) and attacks a running swarm.
 
     python -m swarm.exchange.rogue ATTACK --swarm-id S --connect EP,EP... --keys DIR
-        [--rate 1] [--victim robot1] [--until T] [--share-period 2]
+        [--rate 1] [--victim robot1] [--until T] [--share-period 2] [--member]
 
 It listens to the swarm (clocks, poses, bundles: nothing it hears needs a key), keeps the sim
 time of the swarm's fastest clock, and every ``share_period / rate`` sim seconds from its first
 heard bundle (``--rate 10``: ten times an honest robot's share rate) sends one round of its
 attack, until sim time ``--until``. It holds no liveliness token of its own, so it never counts in
-anyone's lockstep. Attacks (``ATTACKS``):
+anyone's lockstep: when its rounds arrive, and so which robot takes which lie, depends on the
+wall clock, and a lie that gets in does not get in alike run for run. With ``--member`` it joins
+as the member ``rogue`` (a :class:`~swarm.exchange.mesh.Mesh` on its key) and keeps the lockstep
+(:func:`attack_in_step`): the robots wait for it (launch them expecting one more peer), it sends
+its rounds at the share instants, and a run depends on its seeds only. Attacks (``ATTACKS``):
 
 - ``passable``, ``walls``: its own signed bundle of a constant-lie tree that knows one class only
   (1.0, every cell passable; 0.0, every cell a wall), cut from an honest robot's latest tree with
@@ -60,6 +64,7 @@ stack if it crashed or was sent SIGUSR1.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import faulthandler
 import json
 import signal
@@ -67,6 +72,7 @@ import sys
 import threading
 import time
 from collections import Counter, deque
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -75,8 +81,9 @@ import zenoh
 
 from swarm.exchange import codec
 from swarm.exchange.config import MeshConfig
-from swarm.exchange.credentials import Identity
+from swarm.exchange.credentials import Identity, Roster
 from swarm.exchange.keys import TO
+from swarm.exchange.mesh import Mesh
 from swarm.files import write_atomic
 from swarm.signals import StopFlag
 
@@ -93,6 +100,7 @@ RICH = 3  # classes an honest tree must know to be inverted by "inverted"
 #: sim seconds of the victim's messages kept for replays (what is resent is this old)
 REPLAY_AGE = 4.0
 REPORT_EVERY = 0.5  # wall seconds between two writes of the report while it attacks
+JOIN_WAIT = 60.0  # wall seconds a --member rogue waits for the honest robots to appear
 
 
 class Rogue:
@@ -155,16 +163,23 @@ class Rogue:
         elif drop == "replay":
             self.replay += 1
 
-    def round(self, attack: str) -> None:
+    def round(self, attack: str, at: float | None = None,
+              templates: tuple[dict[str, Any], dict[str, Any] | None] | None = None,
+              post: Callable[[dict[str, Any], float, str], None] | None = None) -> None:
+        """One round of ``attack`` at sim time ``at`` (the swarm's fastest clock heard if None),
+        its lies cut from ``templates`` (the honest tree and the rich one; the latest heard if
+        None) and sent by ``post(offer, t, kind)`` (its own signed bundle if None)."""
         with self.lock:
-            t, template, rich = self.sim_time, self.template, self.rich
+            t = self.sim_time if at is None else at
+            template, rich = (self.template, self.rich) if templates is None else templates
             old = {ch: [d for s, d in msgs if s <= t - REPLAY_AGE]
                    for ch, msgs in self.recorded.items()}  # fmt: skip
         if template is None:
             return
+        post = post or self.post_lie
         self.rounds += 1
         self.first = t if self.first is None else self.first
-        victim, rogue = self.args.victim, ROGUE
+        victim = self.args.victim
         kinds = IN_ALL if attack == "all" else attack.split(",")
         lie = constant(template, 1.0, self.rng)
         for kind in kinds:
@@ -172,13 +187,12 @@ class Rogue:
                 if kind == "inverted" and rich is None:
                     continue
                 for offer in lies(kind, template, rich, self.rng):
-                    self.put("trees", rogue, codec.encode_trees(rogue, self.seq(), t, [offer],
-                             self.sign(self.key)), kind)  # fmt: skip
+                    post(offer, t, kind)
             elif kind == "impersonate":
                 theirs = [{**lie, "origin": victim}]
                 self.put("trees", victim, codec.encode_trees(victim, self.seq(), t, theirs,
                          self.sign(self.key)), "trees as the victim", "auth")  # fmt: skip
-                self.put("trees", rogue, codec.encode_trees(rogue, self.seq(), t, theirs,
+                self.put("trees", ROGUE, codec.encode_trees(ROGUE, self.seq(), t, theirs,
                          self.sign(self.key)), "the victim's trees in its bundle", "auth")
             elif kind == "forge":
                 self.put("bye", victim, codec.encode_bye(victim, self.seq(), t,
@@ -191,7 +205,7 @@ class Rogue:
                         data = messages[int(self.rng.integers(len(messages)))]
                         self.put(channel, victim, data, f"replayed {channel}", "replay")
             elif kind == "unsigned":
-                self.put("trees", rogue, codec.encode_trees(rogue, self.seq(), t, [lie]),
+                self.put("trees", ROGUE, codec.encode_trees(ROGUE, self.seq(), t, [lie]),
                          "unsigned trees", "auth")
                 self.put("clock", victim, codec.encode_clock(victim, self.seq(), t + 1000.0),
                          "unsigned clock", "auth")
@@ -199,6 +213,11 @@ class Rogue:
                          "unsigned bye", "auth")
                 self.put("clock", STRANGER, codec.encode_clock(STRANGER, self.seq(), t,
                          self.sign(self.stranger)), "a stranger's clock", "auth")  # fmt: skip
+
+    def post_lie(self, offer: dict[str, Any], t: float, kind: str) -> None:
+        """A lie in its own bundle, signed with the rogue's key."""
+        self.put("trees", ROGUE, codec.encode_trees(ROGUE, self.seq(), t, [offer],
+                 self.sign(self.key)), kind)  # fmt: skip
 
     def report(self) -> dict[str, Any]:
         return {"rounds": self.rounds, "first": self.first, "sent": dict(self.sent),
@@ -300,11 +319,11 @@ def _offer(tree: dict[str, Any], samples: dict[str, Any]) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> None:
-    conf = MeshConfig(swarm_id=args.swarm_id, agent_id=ROGUE, connect=args.connect).to_zenoh()
+    conf = MeshConfig(swarm_id=args.swarm_id, agent_id=ROGUE, connect=args.connect)
     stop = StopFlag(signal.SIGTERM)
     faulthandler.enable()  # a crash, and SIGUSR1 (a hang), print every thread's stack to the log
     faulthandler.register(signal.SIGUSR1)
-    with zenoh.open(conf) as session:
+    with zenoh.open(conf.to_zenoh()) as session, contextlib.ExitStack() as member:
         rogue = Rogue(args, session)
         subs = [session.declare_subscriber(key, rogue.hear, allowed_origin=zenoh.Locality.REMOTE)
                 for ch in ("trees", "clock", "pose")
@@ -315,12 +334,66 @@ def run(args: argparse.Namespace) -> None:
                                     (STRANGER, {"forge", "replay", "all"}))
                   if by & attacks]  # fmt: skip
         log("session open")
-        attack(rogue, stop)
+        if args.member:
+            keys = Path(args.keys)
+            mesh = member.enter_context(Mesh(conf, Identity.load(keys / f"{ROGUE}.key"),
+                                             Roster.load(keys / "roster.json")))
+            attack_in_step(rogue, mesh, stop)
+        else:
+            attack(rogue, stop)
         rogue.save_report()
         log(f"attack over at sim {rogue.sim_time:g} after {rogue.rounds} rounds")
-        while not stop.sleep(0.01):  # its session stays open until SIGTERM
+        while not args.member and not stop.sleep(0.01):  # its session stays open until SIGTERM
             pass
         del subs, tokens
+
+
+def attack_in_step(rogue: Rogue, mesh: Mesh, stop: StopFlag) -> None:
+    """``--member``: the rogue keeps the swarm's lockstep as a member does. At each share instant
+    s it ticks, waits until every live honest robot has reached s, and sends its ``rate``
+    rounds, stamped s, s + period / rate, ..., cut from the honest bundles of the instant s -
+    period (the bundles the robots adopt at s: all here by then), each round's template from
+    the robots in turn. Each robot takes its bundles at the same sim time in every run: what it
+    does depends on the seeds only. It ends when the robots have all left."""
+    args = rogue.args
+    period, rounds = args.share_period, max(1, round(args.rate))
+    honest = [m for m in mesh.roster() if m != ROGUE]
+    deadline = time.monotonic() + JOIN_WAIT
+    while set(mesh.peers()) < set(honest) and time.monotonic() < deadline:
+        if stop.sleep(0.01):
+            return
+    heard: list[dict[str, Any]] = []
+    s, saved, turn = 0.0, time.monotonic(), 0
+    while True:
+        mesh.publish_clock(s)
+        while True:
+            clocks, live = mesh.peer_clocks(), mesh.peers()
+            if all(clocks.get(peer, -1.0) >= s - 1e-6 for peer in live):
+                break
+            if stop.sleep(0.001):
+                return
+        if not live:
+            return  # every honest robot has left
+        with rogue.lock:
+            rogue.sim_time = s
+        heard = [o for o in heard + mesh.take_trees()
+                 if o.get("samples") is not None and o["sim_time"] > s - 3 * period]
+        ripe = [o for o in heard if o["sim_time"] <= s - period + 1e-6]
+        if ripe and s < args.until:
+            latest = max(o["sim_time"] for o in ripe)
+            now = sorted((o for o in ripe if o["sim_time"] == latest), key=lambda o: o["sender"])
+            template = now[turn % len(now)]
+            rich = max((o for o in ripe if len(o["tree"]["classes"]) >= RICH),
+                       key=lambda o: (o["sim_time"], o["sender"]), default=None)
+            turn += 1
+            for k in range(rounds):
+                rogue.round(args.attack, s + k * period / rounds, (template, rich),
+                            lambda offer, t, kind: (mesh.publish_trees([offer], t),
+                                                    rogue.sent.update([kind])))
+        if time.monotonic() - saved >= REPORT_EVERY:
+            rogue.save_report()
+            saved = time.monotonic()
+        s += period
 
 
 def attack(rogue: Rogue, stop: StopFlag) -> None:
@@ -365,6 +438,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--until", type=float, default=float("inf"), help="last sim second")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--report", required=True, help="the JSON file of what it sent")
+    parser.add_argument("--member", action="store_true",
+                        help="keep the swarm's lockstep as a member (a run depends on seeds only)")
     args = parser.parse_args(argv)
     unknown = set(args.attack.split(",")) - set(ATTACKS)
     if unknown:
