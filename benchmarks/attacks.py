@@ -4,16 +4,17 @@ each run set beside the same seed without the rogue.
 
     .venv/bin/python benchmarks/attacks.py [--maps islands,bands] [--seed 1] [--time-limit 400]
         [--rates 1,10] [--attacks passable,walls,...] [--out runs/attacks] [--config FILE]
-        [--member]
+        [--outside]
 
 Per run: each honest robot's last-goal time and final belief accuracy (with the rogue / without),
 the largest change over the three, with its sign (target: time within 10%, accuracy within 2
 points), the trees the honest robots took in from the rogue and adopted, and the drop counters
 against what the rogue sent that every receiver must drop. Forging attacks stop 10 sim seconds
 before the first honest robot's last goal without the rogue, so that every one of their
-messages is in the robots' last counters; lies go on to the end. A lie that gets in gets in
-differently run for run unless the rogue keeps the lockstep as a member (``--member``,
-``swarm.exchange.rogue``): then every run of the table depends on its seed only.
+messages is in the robots' last counters; lies go on to the end. The rogue keeps the lockstep as
+a member (``swarm.exchange.rogue --member``), so that every run of the table depends on its seed
+only; with ``--outside`` it sends when its wall clock lets it, and a lie that gets in gets in
+differently run for run.
 """
 
 from __future__ import annotations
@@ -55,8 +56,8 @@ def main() -> None:
     parser.add_argument("--attacks", default=",".join(a for a in ATTACKS if a != "all"))
     parser.add_argument("--out", default="runs/attacks")
     parser.add_argument("--config", type=Path, help="TOML config for the honest robots")
-    parser.add_argument("--member", action="store_true",
-                        help="the rogue keeps the lockstep as a member: runs depend on seeds only")
+    parser.add_argument("--outside", action="store_true",
+                        help="the rogue stays outside the lockstep (runs vary with the wall clock)")
     args = parser.parse_args()
     out, limit = Path(args.out), args.time_limit
     rates = [float(r) for r in args.rates.split(",")]
@@ -81,7 +82,7 @@ def main() -> None:
                 result = attack.run(out / f"{map_name}-{name}-{rate:g}", map_name, args.seed,
                                     limit, name, rate,
                                     until=float("inf") if name in LIES else until,
-                                    config=args.config, member=args.member)  # fmt: skip
+                                    config=args.config, member=not args.outside)  # fmt: skip
                 print(row(name, rate, honest, attack.summary(result, limit), result["rogue"]),
                       flush=True)  # fmt: skip
         print(f"({map_name}: {time.monotonic() - started:.0f} s wall)", file=sys.stderr)

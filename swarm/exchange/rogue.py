@@ -386,6 +386,9 @@ def attack_in_step(rogue: Rogue, mesh: Mesh, stop: StopFlag) -> None:
             rich = max((o for o in ripe if len(o["tree"]["classes"]) >= RICH),
                        key=lambda o: (o["sim_time"], o["sender"]), default=None)
             turn += 1
+            while rogue.template is None:  # until its forging session has heard the robots, its
+                if stop.sleep(0.001):      # puts may not reach them (they wait for its next tick)
+                    return
             for k in range(rounds):
                 rogue.round(args.attack, s + k * period / rounds, (template, rich),
                             lambda offer, t, kind: (mesh.publish_trees([offer], t),
