@@ -99,6 +99,7 @@ def test_a_rogue_member_in_lockstep_makes_an_attack_repeat_run_for_run(tmp_path)
     runs = [attack.run(tmp_path / f"run{k}", "islands", 1, 90.0, "minority-consistent",
                        rate=10.0, member=True) for k in range(2)]  # fmt: skip
     assert all(r["code"] == 0 for r in runs)
+    assert all(record["determinism"]["kept"] for r in runs for record in r["records"])
     first, second = ([behaviour(record) for record in r["records"]] for r in runs)
     assert sum(r["peers"]["rogue"]["adopted"] for r in runs[0]["records"]) > 0
     assert first == second

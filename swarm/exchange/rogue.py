@@ -336,8 +336,15 @@ def run(args: argparse.Namespace) -> None:
         log("session open")
         if args.member:
             keys = Path(args.keys)
-            mesh = member.enter_context(Mesh(conf, Identity.load(keys / f"{ROGUE}.key"),
-                                             Roster.load(keys / "roster.json")))
+            roster = Roster.load(keys / "roster.json")
+            # the robots wait for its member's token: its forging session is linked to each of
+            # them first (it opened before they listened, and zenoh retries a link late), so that
+            # its puts reach them from the first round on
+            deadline = time.monotonic() + JOIN_WAIT
+            while (len(session.info.peers_zid()) < len(roster.members) - 1
+                   and time.monotonic() < deadline and not stop.sleep(0.01)):
+                pass
+            mesh = member.enter_context(Mesh(conf, Identity.load(keys / f"{ROGUE}.key"), roster))
             attack_in_step(rogue, mesh, stop)
         else:
             attack(rogue, stop)
@@ -386,9 +393,6 @@ def attack_in_step(rogue: Rogue, mesh: Mesh, stop: StopFlag) -> None:
             rich = max((o for o in ripe if len(o["tree"]["classes"]) >= RICH),
                        key=lambda o: (o["sim_time"], o["sender"]), default=None)
             turn += 1
-            while rogue.template is None:  # until its forging session has heard the robots, its
-                if stop.sleep(0.001):      # puts may not reach them (they wait for its next tick)
-                    return
             for k in range(rounds):
                 rogue.round(args.attack, s + k * period / rounds, (template, rich),
                             lambda offer, t, kind: (mesh.publish_trees([offer], t),
