@@ -364,6 +364,12 @@ def attack_in_step(rogue: Rogue, mesh: Mesh, stop: StopFlag) -> None:
     does depends on the seeds only. It ends when the robots have all left."""
     args = rogue.args
     period, rounds = args.share_period, max(1, round(args.rate))
+
+    def in_bundle(offer: dict[str, Any], t: float, kind: str) -> None:
+        """A lie in the member's own bundle (its clock names it: it is in before the tick)."""
+        mesh.publish_trees([offer], t)
+        rogue.sent[kind] += 1
+
     honest = [m for m in mesh.roster() if m != ROGUE]
     deadline = time.monotonic() + JOIN_WAIT
     while set(mesh.peers()) < set(honest) and time.monotonic() < deadline:
@@ -394,9 +400,7 @@ def attack_in_step(rogue: Rogue, mesh: Mesh, stop: StopFlag) -> None:
                        key=lambda o: (o["sim_time"], o["sender"]), default=None)
             turn += 1
             for k in range(rounds):
-                rogue.round(args.attack, s + k * period / rounds, (template, rich),
-                            lambda offer, t, kind: (mesh.publish_trees([offer], t),
-                                                    rogue.sent.update([kind])))
+                rogue.round(args.attack, s + k * period / rounds, (template, rich), in_bundle)
         if time.monotonic() - saved >= REPORT_EVERY:
             rogue.save_report()
             saved = time.monotonic()
