@@ -387,8 +387,6 @@ def attack_in_step(rogue: Rogue, mesh: Mesh, stop: StopFlag) -> None:
                 return
         if not live:
             return  # every honest robot has left
-        with rogue.lock:
-            rogue.sim_time = s
         heard = [o for o in heard + mesh.take_trees()
                  if o.get("samples") is not None and o["sim_time"] > s - 3 * period]
         ripe = [o for o in heard if o["sim_time"] <= s - period + 1e-6]
