@@ -7,6 +7,10 @@ RUN is a `swarm experiment --out` folder (its trials.jsonl). Two tables, by map 
 - the sim seconds a robot spent on each true ground type, per mode (mean over the trials'
   robots, counted until the robot stopped: a row sums to the mean sim time its robots ran), and
   under solo and exchange their excess over oracle's: where the gap to oracle is;
+- the sim seconds each leg took (start to first goal, first to second, ...), per mode (mean
+  over the robots that finished the leg), and under solo and exchange their excess over
+  oracle's: on which leg the gap is, and so whether exchange can reach it (a robot's first
+  adoption comes 30 to 50 s in on the reference maps, `docs/results/trust-timing`);
 - the exchange robots' peers' trees received, adopted and refused by reason (the agent's
   per-peer quota, an origin not trusted (``swarm.agent.reputation``) and
   ``EvolutionaryForest.offer``'s reasons), as a mean per robot.
@@ -59,6 +63,38 @@ def time_by_ground(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def time_by_leg(records: list[dict]) -> str:
+    """Mean sim s of each leg per robot that finished it; under solo and exchange, the excess
+    over oracle's."""
+    legs: dict[tuple, dict[str, list[list[float]]]] = defaultdict(lambda: defaultdict(list))
+    for r in records:
+        if r["status"] == "ok":
+            for p in r["per_robot"]:
+                times = [0.0, *p["goal_times"]]
+                durations = [b - a for a, b in zip(times, times[1:])]
+                cell = legs[(r["map"], r["robots"])][r["mode"]]
+                for k, d in enumerate(durations):
+                    if k == len(cell):
+                        cell.append([])
+                    cell[k].append(d)
+    n_legs = max((len(c) for modes in legs.values() for c in modes.values()), default=0)
+    head = ["map", "robots", "mode", *[f"leg {k + 1}" for k in range(n_legs)], "all"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for (name, n), modes in sorted(legs.items(), key=lambda c: (map_key(c[0][0]), c[0][1])):
+        means = {m: [sum(d) / len(d) for d in ds] for m, ds in modes.items()}
+        for mode in [m for m in MODES if m in means]:
+            row = means[mode]
+            cells = [f"{v:.1f}" for v in row] + [""] * (n_legs - len(row))
+            lines.append(f"| {name} | {n} | {mode} | " + " | ".join(cells)
+                         + f" | {sum(row):.1f} |")
+            if mode in ("solo", "exchange") and "oracle" in means:
+                extra = [v - o for v, o in zip(row, means["oracle"])]
+                cells = [f"{v:+.1f}" for v in extra] + [""] * (n_legs - len(extra))
+                lines.append(f"| {name} | {n} | {mode} - oracle | " + " | ".join(cells)
+                             + f" | {sum(extra):+.1f} |")
+    return "\n".join(lines)
+
+
 def refusals(records: list[dict]) -> str:
     """Mean trees per exchange robot: received, adopted, and refused by reason."""
     robots: dict[tuple, list[dict]] = defaultdict(list)
@@ -85,6 +121,8 @@ def main() -> None:
     records = [r for run in args.runs for r in load(run / "trials.jsonl")]
     print("Sim seconds per robot on each ground type\n")
     print(time_by_ground(records))
+    print("\nSim seconds per robot on each leg\n")
+    print(time_by_leg(records))
     print("\nPeers' trees per exchange robot\n")
     print(refusals(records))
 
