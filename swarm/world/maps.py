@@ -32,7 +32,6 @@ from swarm.world.task import Task
 from swarm.world.terrain import (
     FEATURE_NAMES,
     RAISED_HEIGHT,
-    TERRAIN_TYPES,
     TYPE_INDEX,
     TYPE_KP,
     sample_appearance,
@@ -510,8 +509,3 @@ def map_names(spec: str) -> list[str]:
     if not (lo.isdigit() and hi.isdigit() and int(lo) <= int(hi)):
         raise UnknownMapError(f"map family {spec!r}: expected random:A-B with 0 <= A <= B")
     return [f"random:{k}" for k in range(int(lo), int(hi) + 1)]
-
-
-def type_names(types: np.ndarray) -> np.ndarray:
-    """Names of terrain type indices (for pictures and reports)."""
-    return np.array([t.name for t in TERRAIN_TYPES])[types]

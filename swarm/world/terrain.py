@@ -143,8 +143,3 @@ def look(appearance: np.ndarray, rng: np.random.Generator, noise: float = LOOK_N
     noisy *= noise                      # in place: the belief looks at all 6,400 cells at once
     noisy += appearance
     return np.clip(noisy, 0.0, 1.0, out=noisy).astype(np.float32)
-
-
-def kp_class_index(kp: np.ndarray) -> np.ndarray:
-    """Index into KP_CLASSES of each (exact) class value."""
-    return np.searchsorted(np.asarray(KP_CLASSES), np.asarray(kp))
