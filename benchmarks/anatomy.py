@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/anatomy.py RUN [RUN ...]
 
-RUN is a `swarm experiment --out` folder (its trials.jsonl). Two tables, by map and robot count:
+RUN is a `swarm experiment --out` folder (its trials.jsonl). Three tables, by map and robot count:
 
 - the sim seconds a robot spent on each true ground type, per mode (mean over the trials'
   robots, counted until the robot stopped: a row sums to the mean sim time its robots ran), and
