@@ -340,10 +340,7 @@ def run(args: argparse.Namespace) -> None:
             # the robots wait for its member's token: its forging session is linked to each of
             # them first (it opened before they listened, and zenoh retries a link late), so that
             # its puts reach them from the first round on
-            deadline = time.monotonic() + JOIN_WAIT
-            while (len(session.info.peers_zid()) < len(roster.members) - 1
-                   and time.monotonic() < deadline and not stop.sleep(0.01)):
-                pass
+            _wait(lambda: len(session.info.peers_zid()) >= len(roster.members) - 1, stop)
             mesh = member.enter_context(Mesh(conf, Identity.load(keys / f"{ROGUE}.key"), roster))
             attack_in_step(rogue, mesh, stop)
         else:
@@ -371,10 +368,8 @@ def attack_in_step(rogue: Rogue, mesh: Mesh, stop: StopFlag) -> None:
         rogue.sent[kind] += 1
 
     honest = [m for m in mesh.roster() if m != ROGUE]
-    deadline = time.monotonic() + JOIN_WAIT
-    while set(mesh.peers()) < set(honest) and time.monotonic() < deadline:
-        if stop.sleep(0.01):
-            return
+    if not _wait(lambda: set(mesh.peers()) >= set(honest), stop):
+        return
     heard: list[dict[str, Any]] = []
     s, saved, turn = 0.0, time.monotonic(), 0
     while True:
@@ -403,6 +398,15 @@ def attack_in_step(rogue: Rogue, mesh: Mesh, stop: StopFlag) -> None:
             rogue.save_report()
             saved = time.monotonic()
         s += period
+
+
+def _wait(ready, stop: StopFlag) -> bool:
+    """Wait until ``ready()`` or ``JOIN_WAIT`` wall seconds have passed; False if stopped."""
+    deadline = time.monotonic() + JOIN_WAIT
+    while not ready() and time.monotonic() < deadline:
+        if stop.sleep(0.01):
+            return False
+    return True
 
 
 def attack(rogue: Rogue, stop: StopFlag) -> None:
